@@ -10,7 +10,7 @@ EXECUTABLES := plant_node shaper_node pd_node ppf_node rls_node recorder_node
 PREFIX_SHARE := $(VENV)/share
 export AMENT_PREFIX_PATH := $(CURDIR)/$(VENV)
 
-.PHONY: demo test bench lint setup clean
+.PHONY: demo test bench lint setup kernels clean
 
 setup: $(STAMP)
 
@@ -30,13 +30,18 @@ $(STAMP): pyproject.toml setup.py setup.cfg package.xml
 	done
 	touch $(STAMP)
 
-demo: $(STAMP)
+# Compile the numba kernels into their on-disk cache (a second or so once cached), so
+# that the nodes a run or a test starts at once load them instead of compiling each.
+kernels: $(STAMP)
+	$(PY) -m flexarm_ros.jit
+
+demo: kernels
 	$(VENV)/bin/flexarm demo --in-process
 
-test: $(STAMP)
+test: kernels
 	$(PY) -m pytest
 
-bench: $(STAMP)
+bench: kernels
 	$(PY) benchmarks/run.py
 
 lint: $(STAMP)

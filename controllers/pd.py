@@ -3,6 +3,15 @@
 from __future__ import annotations
 
 from flexarm_ros.config import PdParams
+from flexarm_ros.jit import kernel
+
+
+@kernel
+def pd_law(kp: float, kd: float, limit: float, theta_d: float, theta_d_rate: float,
+           theta: float, theta_rate: float) -> float:
+    """Eq. 48 with gains Kp [N m/rad], Kd [N m s/rad], saturated at +-``limit`` [N m]."""
+    tau = kp * (theta_d - theta) + kd * (theta_d_rate - theta_rate)
+    return min(max(tau, -limit), limit)
 
 
 def pd_torque(gains: PdParams, theta_d: float, theta_d_rate: float, theta: float,
@@ -18,5 +27,5 @@ def pd_torque(gains: PdParams, theta_d: float, theta_d_rate: float, theta: float
     theta, theta_rate
         Measured hub angle [rad] and rate [rad/s].
     """
-    tau = gains.kp * (theta_d - theta) + gains.kd * (theta_d_rate - theta_rate)
-    return min(max(tau, -gains.torque_limit_nm), gains.torque_limit_nm)
+    return pd_law(gains.kp, gains.kd, gains.torque_limit_nm, float(theta_d),
+                  float(theta_d_rate), float(theta), float(theta_rate))

@@ -25,6 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from flexarm_ros.discretize import foh
+from flexarm_ros.jit import kernel
 from flexarm_ros.modal import Modes
 
 Array = NDArray[np.float64]
@@ -102,6 +103,27 @@ def design_ppf(modes: Modes, normalised_gains: tuple[float, ...],
     return PpfDesign(e, g, np.array(damping), limit, 1.0 - load)
 
 
+@kernel
+def ppf_filters(coef: Array, eta: Array, prev: Array, y: float, limit: float) -> float:
+    """Advance the PPF filters one sample (eq. 55, FOH) and return V_in [V] (eq. 56).
+
+    Row i of ``coef`` is ``(a00, a01, a10, a11, b0_0, b0_1, b1_0, b1_1, E_i G_i)``:
+    ``eta_i <- Ad eta_i + B0 y_prev + B1 y``; ``eta`` (n x 2) is updated in place, and
+    ``prev[0]`` (the previous sample y_prev [V]) becomes ``y``.
+    The output is saturated at +-``limit`` [V].
+    """
+    y_prev = prev[0]
+    prev[0] = y
+    u = 0.0
+    for i in range(coef.shape[0]):
+        x0 = eta[i, 0]
+        x1 = eta[i, 1]
+        eta[i, 0] = coef[i, 0] * x0 + coef[i, 1] * x1 + coef[i, 4] * y_prev + coef[i, 6] * y
+        eta[i, 1] = coef[i, 2] * x0 + coef[i, 3] * x1 + coef[i, 5] * y_prev + coef[i, 7] * y
+        u += coef[i, 8] * eta[i, 0]
+    return min(max(u, -limit), limit)
+
+
 class PpfController:
     """The PPF filters of eqs. 55-63, discretised exactly for a linearly
     interpolated sensor voltage (first-order hold), and the saturated output."""
@@ -111,11 +133,13 @@ class PpfController:
         self.dt = dt
         self.active = False
         self.frequencies_hz: Array | None = None
-        # per filter: (a00, a01, a10, a11, b0_0, b0_1, b1_0, b1_1, E_i G_i); plain floats,
-        # because 2x2 numpy products cost more than they compute at one sample a call
-        self._coef: list[tuple[float, ...]] = []
-        self._eta: list[list[float]] = []
-        self._y_prev = 0.0
+        n = len(design.gains)
+        self.coef = np.zeros((n, 9))
+        """Row i: (a00, a01, a10, a11, b0_0, b0_1, b1_0, b1_1, E_i G_i) of filter i."""
+        self.eta = np.zeros((n, 2))
+        """Filter states (eta_i, eta_i') [V, V/s]."""
+        self.prev = np.zeros(1)
+        """The previous sensor sample y_prev [V]."""
 
     def activate(self, frequencies_hz: Array, y_now: float) -> None:
         """Tune filter i to ``frequencies_hz[i]`` (the estimates) and switch on.
@@ -126,30 +150,20 @@ class PpfController:
         freqs = np.asarray(frequencies_hz, dtype=float)[:n]
         if freqs.size < n or not np.all(np.isfinite(freqs)) or np.any(freqs <= 0):
             raise ValueError(f"PPF needs {n} positive finite frequencies, got {freqs}")
-        self._coef = []
-        for wf, zf, e, g in zip(2 * math.pi * freqs, self.design.damping,
-                                self.design.participation, self.design.gains, strict=True):
+        for i, (wf, zf, e, g) in enumerate(zip(2 * math.pi * freqs, self.design.damping,
+                                               self.design.participation, self.design.gains,
+                                               strict=True)):
             a = np.array([[0.0, 1.0], [-wf**2, -2.0 * zf * wf]])
             b = np.array([[0.0], [wf**2 * e]])
             ad, b0, b1 = foh(a, b, self.dt)
-            self._coef.append((*ad.ravel(), *b0[:, 0], *b1[:, 0], e * g))
+            self.coef[i] = (*ad.ravel(), *b0[:, 0], *b1[:, 0], e * g)
         self.frequencies_hz = freqs
-        self._eta = [[0.0, 0.0] for _ in self._coef]
-        self._y_prev = y_now
+        self.eta[:] = 0.0
+        self.prev[0] = y_now
         self.active = True
 
     def step(self, y: float) -> float:
         """Consume the sensor voltage [V] at this sample; return V_in [V] (eq. 56)."""
         if not self.active:
             return 0.0
-        u = 0.0
-        yp = self._y_prev
-        for (a00, a01, a10, a11, p0, p1, q0, q1, eg), eta in zip(self._coef, self._eta,
-                                                                 strict=True):
-            x0, x1 = eta
-            eta[0] = a00 * x0 + a01 * x1 + p0 * yp + q0 * y
-            eta[1] = a10 * x0 + a11 * x1 + p1 * yp + q1 * y
-            u += eg * eta[0]
-        self._y_prev = y
-        limit = self.design.limit
-        return min(max(u, -limit), limit)
+        return ppf_filters(self.coef, self.eta, self.prev, float(y), self.design.limit)

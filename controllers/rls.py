@@ -34,7 +34,6 @@ Design choices (the paper leaves them out; see the closing notes of the issue):
 from __future__ import annotations
 
 import math
-from collections import deque
 
 import numpy as np
 import scipy.linalg
@@ -42,6 +41,7 @@ from numpy.typing import NDArray
 
 from flexarm_ros.config import RlsParams
 from flexarm_ros.discretize import zoh
+from flexarm_ros.jit import kernel
 
 Array = NDArray[np.float64]
 
@@ -93,6 +93,52 @@ def polynomial_hold(a: Array, b: Array, dt: float, order: int) -> tuple[Array, l
     return ad, g
 
 
+@kernel
+def filters_update(ad_u: Array, bd_u: Array, ad_y: Array, g_y: Array, coeffs: Array,
+                   xu: Array, xy: Array, history: Array, status: Array, u_prev: float,
+                   y: float, phi: Array, scratch: Array) -> float:
+    """One sample of the regressor filters (eq. 71); writes ``phi`` and returns ``z``.
+
+    ``xu`` (torque path, ZOH ``ad_u``, ``bd_u``) and ``xy`` (sensor path,
+    ``ad_y`` and the hold matrices ``g_y[j]`` of :func:`polynomial_hold`) are the
+    filter states, ``history[j]`` is ``y_{k-j}``; ``status[0]`` is 0 before the first
+    sample, which only fills the history (the filters start at rest).
+    phi = [s^m u, ..., u, -s^{n-1} y, ..., -y] / Lambda and z = s^n y / Lambda.
+    """
+    n = xu.size
+    m = n - 2
+    hold = history.size
+    if status[0] == 0.0:
+        history[:] = y
+        status[0] = 1.0
+    else:
+        for j in range(hold - 1, 0, -1):
+            history[j] = history[j - 1]
+        history[0] = y
+        for i in range(n):
+            acc = 0.0
+            for j in range(n):
+                acc += ad_u[i, j] * xu[j]
+            scratch[i] = acc + bd_u[i] * u_prev
+        xu[:] = scratch
+        for i in range(n):
+            acc = 0.0
+            for j in range(n):
+                acc += ad_y[i, j] * xy[j]
+            for j in range(hold):
+                acc += g_y[j, i] * history[j]
+            scratch[i] = acc
+        xy[:] = scratch
+    for i in range(m + 1):
+        phi[i] = xu[m - i]
+    for i in range(n):
+        phi[m + 1 + i] = -xy[n - 1 - i]
+    z = y
+    for i in range(n):
+        z -= coeffs[i] * xy[i]
+    return z
+
+
 class RegressorFilters:
     """The filters of eq. 71 in scaled time: phi and z from sampled tau and V_s."""
 
@@ -102,12 +148,23 @@ class RegressorFilters:
         wr = 2.0 * math.pi * settings.time_scale_hz
         a, b = companion(n, settings.filter_pole)
         self.coeffs = lambda_coefficients(n, settings.filter_pole)
-        self.ad_u, self.bd_u = zoh(wr * a, wr * b, dt)
-        self.ad_y, self.g_y = polynomial_hold(wr * a, wr * b, dt, settings.sensor_hold_order)
+        ad_u, bd_u = zoh(wr * a, wr * b, dt)
+        ad_y, g_y = polynomial_hold(wr * a, wr * b, dt, settings.sensor_hold_order)
+        self.ad_u, self.bd_u = ad_u, np.ascontiguousarray(bd_u[:, 0])
+        self.ad_y = ad_y
+        self.g_y = np.ascontiguousarray(np.array([g[:, 0] for g in g_y]))
         self.xu = np.zeros(n)
         self.xy = np.zeros(n)
-        self.history: deque[float] = deque(maxlen=len(self.g_y))
-        self.started = False
+        self.history = np.zeros(len(g_y))
+        """``y_k, y_{k-1}, ...``: the samples the sensor-path hold runs through."""
+        self.status = np.zeros(1)
+        self.phi = np.zeros(2 * n - 1)
+        self._scratch = np.zeros(n)
+
+    def kernel_args(self) -> tuple:
+        """The arguments of :func:`filters_update` before ``u_prev``."""
+        return (self.ad_u, self.bd_u, self.ad_y, self.g_y, self.coeffs, self.xu, self.xy,
+                self.history, self.status)
 
     def update(self, u_prev: float, y: float) -> tuple[Array, float]:
         """Advance to the new sample and return ``(phi, z)``.
@@ -115,46 +172,165 @@ class RegressorFilters:
         ``u_prev`` is the (scaled) torque held over the interval just ended and ``y``
         the (scaled) sensor voltage at the new sample.
         """
-        if not self.started:
-            self.history.extend([y] * self.history.maxlen)
-            self.started = True
-        else:
-            self.history.appendleft(y)
-            self.xu = self.ad_u @ self.xu + self.bd_u[:, 0] * u_prev
-            acc = self.ad_y @ self.xy
-            for gj, yj in zip(self.g_y, self.history, strict=False):
-                acc += gj[:, 0] * yj
-            self.xy = acc
-        # phi = [s^m u, ..., u, -s^{n-1} y, ..., -y] / Lambda; z = s^n y / Lambda
-        phi = np.concatenate([self.xu[self.m::-1], -self.xy[::-1]])
-        z = y - self.coeffs @ self.xy
-        return phi, z
+        z = filters_update(*self.kernel_args(), float(u_prev), float(y), self.phi,
+                           self._scratch)
+        return self.phi.copy(), z
+
+
+@kernel
+def denominator_roots(a_coeffs: Array, scale: float, freqs: Array, zetas: Array) -> int:
+    """Natural frequencies [Hz] and damping ratios from ``[a_{n-1}, ..., a_0]`` of R.
+
+    The roots are the eigenvalues of the companion matrix (as ``numpy.roots``).
+    Complex roots give ``omega = |r|``, ``zeta = -Re r / |r|``; real roots are paired
+    in ascending order into ``s^2 + 2 zeta omega s + omega^2`` factors. ``scale`` is
+    omega_r (the roots are in scaled time). Writes the pairs into ``freqs`` and
+    ``zetas`` (length >= n) in ascending frequency and returns how many there are.
+    """
+    n = a_coeffs.size
+    comp = np.zeros((n, n), dtype=np.complex128)
+    for j in range(n):
+        comp[0, j] = -a_coeffs[j]
+    for i in range(1, n):
+        comp[i, i - 1] = 1.0
+    roots = np.linalg.eigvals(comp)
+    omegas = np.empty(n)
+    damping = np.empty(n)
+    reals = np.empty(n)
+    count = 0
+    n_real = 0
+    for r in roots:
+        if r.imag > 1e-12:
+            omegas[count] = abs(r)
+            damping[count] = -r.real / abs(r)
+            count += 1
+        elif abs(r.imag) <= 1e-12:
+            reals[n_real] = r.real
+            n_real += 1
+    ordered = np.sort(reals[:n_real])
+    for i in range(n_real // 2):
+        r1 = ordered[2 * i]
+        r2 = ordered[2 * i + 1]
+        om = math.sqrt(abs(r1 * r2))
+        omegas[count] = om
+        damping[count] = -(r1 + r2) / (2 * om) if om > 0 else 1.0
+        count += 1
+    order = np.argsort(omegas[:count])
+    for i in range(count):
+        freqs[i] = omegas[order[i]] * scale / (2 * math.pi)
+        zetas[i] = damping[order[i]]
+    return count
 
 
 def frequencies_from_denominator(a_coeffs: Array, scale: float) -> tuple[Array, Array]:
-    """Natural frequencies [Hz] and damping ratios from ``[a_{n-1}, ..., a_0]`` of R.
+    """Natural frequencies [Hz] and damping ratios of R (see :func:`denominator_roots`)."""
+    a = np.ascontiguousarray(a_coeffs, dtype=float)
+    freqs, zetas = np.zeros(a.size), np.zeros(a.size)
+    count = denominator_roots(a, float(scale), freqs, zetas)
+    return freqs[:count], zetas[:count]
 
-    Complex roots give ``omega = |r|``, ``zeta = -Re r / |r|``; real roots are paired
-    by magnitude into ``s^2 + 2 zeta omega s + omega^2`` factors. ``scale`` is
-    omega_r (the roots are in scaled time).
+
+# layout of the estimator's parameter vector ``par`` and state vector ``st``
+(P_TORQUE_SCALE, P_VOLTAGE_SCALE, P_ALPHA, P_DT, P_R0, P_LAMBDA, P_THRESHOLD, P_HOLD,
+ P_EXCITATION, P_P0, P_SETTLE, P_OMEGA_R) = range(12)
+(S_K, S_ERROR, S_QUIET, S_CONVERGED, S_CONVERGED_AT, S_WINDOW_COUNT, S_WINDOW_HEAD,
+ S_COUNT) = range(8)
+
+
+@kernel
+def rls_update(filters: tuple, theta: Array, p: Array, pphi: Array, scratch: Array,
+               par: Array, st: Array, freqs: Array, zetas: Array, window: Array,
+               torque_prev: float, voltage: float) -> bool:
+    """One estimator sample (eqs. 71-77, 80); returns True when the flag rises.
+
+    ``filters`` are the arguments of :func:`filters_update` before ``u_prev``;
+    ``theta`` (Phi) and ``p`` (P) are updated in place; ``par`` and ``st`` hold the
+    constants and the scalar state (layouts ``P_*`` and ``S_*``); ``window`` is a
+    ring of the last ``hold + 1`` frequency estimates.
     """
-    roots = np.roots(np.concatenate([[1.0], a_coeffs]))
-    cplx = roots[roots.imag > 1e-12]
-    real = np.sort(roots[np.abs(roots.imag) <= 1e-12].real)
-    omegas = list(np.abs(cplx))
-    zetas = list(-cplx.real / np.abs(cplx))
-    for r1, r2 in zip(real[::2], real[1::2], strict=False):
-        prod = r1 * r2
-        om = math.sqrt(abs(prod))
-        omegas.append(om)
-        zetas.append(-(r1 + r2) / (2 * om) if om > 0 else 1.0)
-    order = np.argsort(omegas)
-    om = np.array(omegas)[order] * scale
-    return om / (2 * math.pi), np.array(zetas)[order]
+    st[S_K] += 1.0
+    if st[S_CONVERGED] != 0.0:
+        return False
+    npar = theta.size
+    phi = scratch[:npar]
+    z = filters_update(filters[0], filters[1], filters[2], filters[3], filters[4],
+                       filters[5], filters[6], filters[7], filters[8],
+                       torque_prev / par[P_TORQUE_SCALE], voltage / par[P_VOLTAGE_SCALE],
+                       phi, scratch[npar:])
+    phi2 = 0.0
+    fit = 0.0
+    for i in range(npar):
+        phi2 += phi[i] * phi[i]
+        fit += theta[i] * phi[i]
+    m2 = 1.0 + par[P_ALPHA] * phi2                                  # eq. 74
+    residual = z - fit
+    st[S_ERROR] = residual / m2                                     # eq. 73
+    w = par[P_DT] / m2
+    frob = 0.0
+    for i in range(npar):
+        for j in range(npar):
+            frob += p[i, j] * p[i, j]
+    # eq. 77's bound, on the Frobenius norm (cheap, and >= the spectral norm)
+    lam = par[P_LAMBDA] if math.sqrt(frob) <= par[P_R0] else 1.0
+    quad = 0.0
+    for i in range(npar):
+        acc = 0.0
+        for j in range(npar):
+            acc += p[i, j] * phi[j]
+        pphi[i] = acc
+        quad += phi[i] * acc
+    g = w / (lam + w * quad)
+    for i in range(npar):
+        theta[i] += pphi[i] * g * residual                          # eq. 76
+    for i in range(npar):                                           # eq. 77, symmetric
+        for j in range(i, npar):
+            upper = (p[i, j] - pphi[i] * g * pphi[j]) / lam
+            lower = (p[j, i] - pphi[j] * g * pphi[i]) / lam
+            p[i, j] = 0.5 * (upper + lower)
+            p[j, i] = p[i, j]
+    n = filters[5].size
+    count = denominator_roots(theta[npar - n:], par[P_OMEGA_R], freqs, zetas)
+    st[S_COUNT] = count
+    return _check_convergence(p, par, st, freqs, count, window)
+
+
+@kernel
+def _check_convergence(p: Array, par: Array, st: Array, freqs: Array, count: int,
+                       window: Array) -> bool:
+    """Eq. 80 (|eps| below the threshold for ``hold`` samples) and excitation and settled
+    estimates over the window; sets the flag and its time."""
+    hold = int(par[P_HOLD])
+    st[S_QUIET] = st[S_QUIET] + 1.0 if abs(st[S_ERROR]) < par[P_THRESHOLD] else 0.0
+    rows, modes = window.shape
+    head = int(st[S_WINDOW_HEAD])
+    for j in range(modes):
+        window[head, j] = freqs[j] if j < count else math.nan
+    st[S_WINDOW_HEAD] = (head + 1) % rows
+    filled = min(int(st[S_WINDOW_COUNT]) + 1, rows)
+    st[S_WINDOW_COUNT] = filled
+    if st[S_QUIET] < hold or filled <= hold:
+        return False
+    trace = 0.0
+    for i in range(p.shape[0]):
+        trace += p[i, i]
+    if trace > par[P_EXCITATION] * par[P_P0]:
+        return False
+    for r in range(filled):                     # row ``head`` holds the current estimates
+        for j in range(modes):
+            spread = abs(window[r, j] - window[head, j]) / window[head, j]
+            if not spread <= par[P_SETTLE]:
+                return False
+    st[S_CONVERGED] = 1.0
+    st[S_CONVERGED_AT] = (st[S_K] - 1.0) * par[P_DT]
+    return True
 
 
 class RlsEstimator:
-    """Recursive least squares with forgetting on G21, with the eq. 80 switch-off."""
+    """Recursive least squares with forgetting on G21, with the eq. 80 switch-off.
+
+    The state lives in arrays (``theta``, ``p`` and the filters'), advanced by the
+    compiled :func:`rls_update`; the attributes below read it.
+    """
 
     def __init__(self, settings: RlsParams, dt: float) -> None:
         n_par = 4 * settings.modes - 1
@@ -165,26 +341,66 @@ class RlsEstimator:
         self.dt = dt
         self.filters = RegressorFilters(settings, dt)
         self.theta = np.array(settings.initial, dtype=float)
+        """Phi = [b_m ... b_0, a_{n-1} ... a_0] in scaled time (eq. 69)."""
         self.p = np.eye(n_par) * settings.p0
-        self.lam = math.exp(-settings.forgetting * dt)
-        self.k = 0
-        self.error = 0.0
-        self.converged = False
-        self.converged_at_s: float | None = None
-        self._scale = 2.0 * math.pi * settings.time_scale_hz
-        self._hold = max(1, round(settings.hold_s / dt))
-        self._window: deque[Array] = deque(maxlen=self._hold + 1)
-        self._quiet = 0
-        self.frequencies_hz, self.damping_ratios = self._roots()
-
-    def _roots(self) -> tuple[Array, Array]:
+        """The covariance P of eq. 77."""
         n = self.filters.n
-        return frequencies_from_denominator(self.theta[-n:], self._scale)
+        hold = max(1, round(settings.hold_s / dt))
+        self._par = np.zeros(12)
+        self._par[[P_TORQUE_SCALE, P_VOLTAGE_SCALE, P_ALPHA, P_DT, P_R0, P_LAMBDA,
+                   P_THRESHOLD, P_HOLD, P_EXCITATION, P_P0, P_SETTLE, P_OMEGA_R]] = (
+            settings.torque_scale_nm, settings.voltage_scale_v, settings.alpha, dt,
+            settings.r0, math.exp(-settings.forgetting * dt), settings.error_threshold,
+            hold, settings.excitation_ratio, settings.p0, settings.settle_tolerance,
+            2.0 * math.pi * settings.time_scale_hz)
+        self._st = np.zeros(8)
+        self._freqs = np.zeros(n)
+        self._zetas = np.zeros(n)
+        self._window = np.zeros((hold + 1, n // 2))
+        self._pphi = np.zeros(n_par)
+        self._scratch = np.zeros(n_par + n)
+        self._st[S_COUNT] = denominator_roots(self.theta[-n:], self._par[P_OMEGA_R],
+                                              self._freqs, self._zetas)
+
+    def kernel_args(self) -> tuple:
+        """The arguments of :func:`rls_update` before ``torque_prev``."""
+        return (self.filters.kernel_args(), self.theta, self.p, self._pphi, self._scratch,
+                self._par, self._st, self._freqs, self._zetas, self._window)
+
+    @property
+    def k(self) -> int:
+        """Samples processed."""
+        return int(self._st[S_K])
 
     @property
     def time(self) -> float:
         """Time of the last processed sample [s]."""
         return (self.k - 1) * self.dt
+
+    @property
+    def error(self) -> float:
+        """Normalised error epsilon of eq. 73 at the last sample."""
+        return float(self._st[S_ERROR])
+
+    @property
+    def converged(self) -> bool:
+        """The flag of eq. 80 (with the excitation and settling tests)."""
+        return bool(self._st[S_CONVERGED])
+
+    @property
+    def converged_at_s(self) -> float | None:
+        """Time the flag rose [s], or None."""
+        return float(self._st[S_CONVERGED_AT]) if self.converged else None
+
+    @property
+    def frequencies_hz(self) -> Array:
+        """Estimated natural frequencies [Hz], ascending."""
+        return self._freqs[:int(self._st[S_COUNT])].copy()
+
+    @property
+    def damping_ratios(self) -> Array:
+        """Estimated damping ratios [1], in the order of :attr:`frequencies_hz`."""
+        return self._zetas[:int(self._st[S_COUNT])].copy()
 
     def update(self, torque_prev: float, voltage: float) -> bool:
         """Process one sample; return True on the sample where the flag rises.
@@ -196,37 +412,4 @@ class RlsEstimator:
         voltage
             PZT sensor voltage [V] at this sample.
         """
-        self.k += 1
-        if self.converged:
-            return False
-        s = self.s
-        phi, z = self.filters.update(torque_prev / s.torque_scale_nm, voltage / s.voltage_scale_v)
-        m2 = 1.0 + s.alpha * float(phi @ phi)                        # eq. 74
-        residual = z - float(self.theta @ phi)
-        self.error = residual / m2                                    # eq. 73
-        w = self.dt / m2
-        # eq. 77's bound, on the Frobenius norm (cheap, and >= the spectral norm)
-        lam = self.lam if math.sqrt(float(np.vdot(self.p, self.p))) <= s.r0 else 1.0
-        pphi = self.p @ phi
-        gain = pphi * (w / (lam + w * float(phi @ pphi)))
-        self.theta = self.theta + gain * residual                     # eq. 76
-        self.p = (self.p - np.outer(gain, pphi)) / lam                # eq. 77
-        self.p = 0.5 * (self.p + self.p.T)
-        self.frequencies_hz, self.damping_ratios = self._roots()
-        return self._check_convergence()
-
-    def _check_convergence(self) -> bool:
-        s = self.s
-        self._quiet = self._quiet + 1 if abs(self.error) < s.error_threshold else 0
-        self._window.append(self.frequencies_hz.copy())
-        if self._quiet < self._hold or len(self._window) <= self._hold:
-            return False
-        if np.trace(self.p) > s.excitation_ratio * s.p0:
-            return False
-        window = np.array(self._window)
-        spread = np.abs(window - self.frequencies_hz).max(axis=0) / self.frequencies_hz
-        if spread.max() > s.settle_tolerance:
-            return False
-        self.converged = True
-        self.converged_at_s = self.time
-        return True
+        return rls_update(*self.kernel_args(), float(torque_prev), float(voltage))

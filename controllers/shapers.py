@@ -27,6 +27,8 @@ import numpy as np
 import scipy.optimize
 from numpy.typing import NDArray
 
+from flexarm_ros.jit import kernel
+
 Array = NDArray[np.float64]
 
 
@@ -339,9 +341,18 @@ def insensitivity(shaper: Shaper, freq_hz: float, zeta: float = 0.0,
     return float((grid[hi] - grid[lo]) / w)
 
 
+@kernel
+def reached_sum(times: Array, amplitudes: Array, elapsed: float) -> float:
+    """Sum of the impulses applied by ``elapsed`` [s] after the step (1e-12 s slack)."""
+    total = 0.0
+    for j in range(times.size):
+        if times[j] <= elapsed + 1e-12:
+            total += amplitudes[j]
+    return total
+
+
 def shaped_step(shaper: Shaper | None, amplitude: float, start_s: float, t: float) -> float:
     """The step of ``amplitude`` [rad] at ``start_s`` [s] convolved with ``shaper``, at t."""
     if shaper is None:
         return amplitude if t >= start_s else 0.0
-    reached = shaper.times <= (t - start_s) + 1e-12
-    return float(amplitude * shaper.amplitudes[reached].sum())
+    return amplitude * reached_sum(shaper.times, shaper.amplitudes, t - start_s)

@@ -2,7 +2,9 @@
 
 Model, then discretise, then simulate: :func:`~flexarm_ros.modal.state_space`
 gives ``(A, B, C)``, :func:`~flexarm_ros.discretize.zoh` gives ``(Ad, Bd)``, and
-:class:`Plant` is the plain recurrence ``x[k+1] = Ad x[k] + Bd u[k]``.
+:class:`Plant` is the plain recurrence ``x[k+1] = Ad x[k] + Bd u[k]``, stepped by
+the compiled kernels :func:`advance`, :func:`outputs` and :func:`limit_inputs`
+(the ROS-free loop calls the same ones).
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from numpy.typing import NDArray
 
 from flexarm_ros.config import ModelConfig
 from flexarm_ros.discretize import zoh
+from flexarm_ros.jit import kernel
 from flexarm_ros.modal import Modes, StateSpace, build_modes, state_space
 from flexarm_ros.schema import ConfigError
 
@@ -85,9 +88,52 @@ def build_plant_model(cfg: ModelConfig, modes: Modes | None = None) -> PlantMode
                       cfg.plant.actuator_limit_v, cfg.plant.torque_limit_nm)
 
 
-def clip(value: float, limit: float) -> float:
-    """Saturate ``value`` to ``[-limit, limit]``."""
-    return min(max(value, -limit), limit)
+@kernel
+def outputs(c: Array, x: Array, sensor_limit: float, y: Array) -> None:
+    """``y = C x`` (theta, theta', V_s, w_tip, w_tip'), with V_s saturated at +-limit."""
+    y[:] = 0.0
+    for j in range(x.size):          # column order: the inner loop is contiguous in c.T
+        xj = x[j]
+        for i in range(y.size):
+            y[i] += c[i, j] * xj
+    y[2] = min(max(y[2], -sensor_limit), sensor_limit)
+
+
+@kernel
+def advance(ad_t: Array, b_tau: Array, b_v: Array, x: Array, scratch: Array,
+            torque: float, voltage: float) -> None:
+    """One exact ZOH step ``x <- Ad x + Bd [tau, V]`` in place; ``ad_t`` is ``Ad^T``.
+
+    The sum runs over the columns of ``Ad`` (rows of ``ad_t``, contiguous), an axpy
+    that the compiler vectorises without reordering any sum.
+    """
+    n = x.size
+    for i in range(n):
+        scratch[i] = b_tau[i] * torque + b_v[i] * voltage
+    for j in range(n):
+        xj = x[j]
+        for i in range(n):
+            scratch[i] += ad_t[j, i] * xj
+    x[:] = scratch
+
+
+@kernel
+def limit_inputs(torque: float, voltage: float, torque_limit: float,
+                 actuator_limit: float) -> tuple[float, float, int]:
+    """The plant's input protection: non-finite values become 0 (and are counted),
+    finite ones are clipped to the torque limit [N m] and the actuator saturation [V].
+
+    Returns ``(torque, voltage, number rejected)``.
+    """
+    rejected = 0
+    if not math.isfinite(torque):
+        rejected += 1
+        torque = 0.0
+    if not math.isfinite(voltage):
+        rejected += 1
+        voltage = 0.0
+    return (min(max(torque, -torque_limit), torque_limit),
+            min(max(voltage, -actuator_limit), actuator_limit), rejected)
 
 
 class Plant:
@@ -101,8 +147,12 @@ class Plant:
     def __init__(self, model: PlantModel) -> None:
         self.model = model
         self.x = np.zeros(model.ad.shape[0])
-        self._b_tau = np.ascontiguousarray(model.bd[:, 0])
-        self._b_v = np.ascontiguousarray(model.bd[:, 1])
+        self.ad_t = np.ascontiguousarray(model.ad.T)
+        self.b_tau = np.ascontiguousarray(model.bd[:, 0])
+        self.b_v = np.ascontiguousarray(model.bd[:, 1])
+        self.c = np.ascontiguousarray(model.ss.c)
+        self._scratch = np.zeros_like(self.x)
+        self._y = np.zeros(self.c.shape[0])
         self.k = 0
         self.rejected = 0
 
@@ -113,19 +163,16 @@ class Plant:
 
     def sample(self) -> Sample:
         """Outputs at the current sample, sensor saturated at +-limit."""
-        y = self.model.ss.c @ self.x
-        return Sample(float(y[0]), float(y[1]),
-                      clip(float(y[2]), self.model.sensor_limit), float(y[3]), float(y[4]))
+        outputs(self.c, self.x, self.model.sensor_limit, self._y)
+        y = self._y
+        return Sample(float(y[0]), float(y[1]), float(y[2]), float(y[3]), float(y[4]))
 
     def limit_inputs(self, torque: float, voltage: float) -> tuple[float, float]:
         """Apply the safety limits; non-finite inputs become 0 and are counted."""
-        if not math.isfinite(torque):
-            self.rejected += 1
-            torque = 0.0
-        if not math.isfinite(voltage):
-            self.rejected += 1
-            voltage = 0.0
-        return clip(torque, self.model.torque_limit), clip(voltage, self.model.actuator_limit)
+        tau, v, rejected = limit_inputs(float(torque), float(voltage),
+                                        self.model.torque_limit, self.model.actuator_limit)
+        self.rejected += rejected
+        return tau, v
 
     def step(self, torque: float, voltage: float) -> tuple[float, float]:
         """Hold ``(torque [N m], voltage [V])`` for one period and advance.
@@ -133,6 +180,6 @@ class Plant:
         Returns the inputs actually applied, after the limits.
         """
         tau, v = self.limit_inputs(torque, voltage)
-        self.x = self.model.ad @ self.x + self._b_tau * tau + self._b_v * v
+        advance(self.ad_t, self.b_tau, self.b_v, self.x, self._scratch, tau, v)
         self.k += 1
         return tau, v

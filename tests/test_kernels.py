@@ -1,0 +1,99 @@
+"""The compiled loop runs the cores' own kernels: it equals the classes the nodes use,
+sample for sample, and the kernels give the same numbers run as plain Python."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from conftest import PAPER_YAML, REPO
+
+from controllers.pd import pd_torque
+from controllers.ppf import PpfController
+from controllers.reference import ShapedReference
+from controllers.rls import RlsEstimator
+from flexarm_ros.closed_loop import Histories, build_ppf, build_shaper, run_closed_loop
+from flexarm_ros.config import Config, load_config
+from flexarm_ros.plant import Plant, build_plant_model
+
+DURATION = 3.0          # the flag rises at ~1.2 s: the PPF runs for the rest
+
+
+def _cfg(modes: int | str, shaper: str) -> Config:
+    cfg = load_config(PAPER_YAML)
+    return dataclasses.replace(
+        cfg, plant=dataclasses.replace(cfg.plant, modes=modes),
+        shaper=dataclasses.replace(cfg.shaper, name=shaper, design_error=0.1))
+
+
+def _class_loop(cfg: Config) -> dict[str, np.ndarray]:
+    """The loop of flexarm_ros.closed_loop written with the classes, one call a sample."""
+    pm = build_plant_model(cfg.model)
+    plant = Plant(pm)
+    ref = ShapedReference(build_shaper(cfg.shaper, pm.modes))
+    ref.set_target(cfg.reference.start_s, cfg.reference.setpoint_rad)
+    rls = RlsEstimator(cfg.rls, pm.dt)
+    ppf = PpfController(build_ppf(cfg.ppf, pm.modes), pm.dt)
+    angle, volts, v_in, est = [], [], [], []
+    applied = 0.0
+    for k in range(round(DURATION / pm.dt)):
+        s = plant.sample()
+        theta_d, rate_d = ref.at(k * pm.dt)
+        tau = pd_torque(cfg.pd, theta_d, rate_d, s.hub_angle, s.hub_rate)
+        if rls.converged and not ppf.active:
+            ppf.activate(rls.frequencies_hz, s.sensor_voltage)
+        u = ppf.step(s.sensor_voltage)
+        rls.update(applied, s.sensor_voltage)
+        angle.append(s.hub_angle)
+        volts.append(s.sensor_voltage)
+        v_in.append(u)
+        est.append(rls.frequencies_hz[:2])
+        applied, _ = plant.step(tau, u)
+    return {"hub_angle": np.array(angle), "sensor_voltage": np.array(volts),
+            "actuator_voltage": np.array(v_in), "estimates_hz": np.array(est),
+            "flag_time_s": np.array(rls.converged_at_s)}
+
+
+def _fields(h: Histories) -> dict[str, np.ndarray]:
+    return {"hub_angle": h.hub_angle, "sensor_voltage": h.sensor_voltage,
+            "actuator_voltage": h.actuator_voltage, "estimates_hz": h.estimates_hz,
+            "flag_time_s": np.array(h.flag_time_s)}
+
+
+@pytest.mark.timeout(300)
+@pytest.mark.parametrize("modes, shaper", [(2, "zvd"), ("all", "zv"), (2, "none")],
+                         ids=["paper-zvd", "full-zv", "paper-unshaped"])
+def test_compiled_loop_equals_the_classes_bit_for_bit(modes: int | str, shaper: str) -> None:
+    cfg = _cfg(modes, shaper)
+    compiled = _fields(run_closed_loop(cfg, DURATION, adaptive=True))
+    classes = _class_loop(cfg)
+    assert 1.0 < float(classes["flag_time_s"]) < DURATION        # the PPF did switch on
+    assert np.abs(classes["actuator_voltage"]).max() > 1.0
+    for name, value in classes.items():
+        np.testing.assert_array_equal(compiled[name], value, err_msg=name)
+
+
+@pytest.mark.timeout(600)
+def test_kernels_as_plain_python_give_the_same_run() -> None:
+    """FLEXARM_JIT=0 (the debugging switch) runs the same source uncompiled."""
+    script = (
+        "import json, dataclasses, sys; sys.path.insert(0, 'tests');"
+        "import test_kernels as t; from flexarm_ros import jit;"
+        "from flexarm_ros.closed_loop import run_closed_loop;"
+        "assert not jit.ENABLED;"
+        f"h = run_closed_loop(t._cfg(2, 'zvd'), {DURATION}, adaptive=True);"
+        "print(json.dumps({k: v.tolist() for k, v in t._fields(h).items()}))")
+    env = {**os.environ, "FLEXARM_JIT": "0"}
+    out = subprocess.run([sys.executable, "-c", script], cwd=REPO, env=env, check=True,
+                         capture_output=True, text=True, timeout=500)
+    plain = json.loads(out.stdout)
+    compiled = _fields(run_closed_loop(_cfg(2, "zvd"), DURATION, adaptive=True))
+    assert plain["flag_time_s"] == pytest.approx(float(compiled["flag_time_s"]), abs=1e-12)
+    for name in ("hub_angle", "sensor_voltage", "actuator_voltage", "estimates_hz"):
+        np.testing.assert_allclose(np.array(plain[name]), compiled[name], rtol=1e-9,
+                                   atol=1e-12, err_msg=name)
