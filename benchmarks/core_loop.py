@@ -8,6 +8,10 @@ difference in hub angle against our sampled loop.
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+import tempfile
 import time
 from statistics import median
 
@@ -18,9 +22,11 @@ from flexarm_ros.closed_loop import run_closed_loop
 from flexarm_ros.config import Config, load_config
 from flexarm_ros.modal import build_modes, state_space
 from flexarm_ros.paths import default_config
+from flexarm_ros.scenarios import load_scenario
 
 DURATION = 30.0
 RATE = 1000.0
+SCENARIO = "zvd_p50_is_appf"    # the full loop: ZVD shaper, PD, RLS, PPF
 
 
 def _timed(fn, repeats: int) -> tuple[float, object]:
@@ -74,21 +80,38 @@ def control_loop(cfg: Config) -> np.ndarray:
     return np.asarray(resp.outputs).ravel()
 
 
+def _start_up(cache_dir: str | None) -> float:
+    """Wall time [s] of a fresh process that loads the kernels and runs 1.5 s of the loop;
+    with ``cache_dir``, an empty numba cache there (so everything compiles)."""
+    env = dict(os.environ)
+    if cache_dir is not None:
+        env["NUMBA_CACHE_DIR"] = cache_dir
+    code = ("import time; t0 = time.perf_counter(); from flexarm_ros import jit; jit.warm(); "
+            "print(time.perf_counter() - t0)")
+    out = subprocess.run([sys.executable, "-c", code], env=env, check=True, text=True,
+                         capture_output=True, timeout=600)
+    return float(out.stdout.split()[-1])
+
+
 def run(repeats: int = 5) -> list[str]:
     """Markdown lines of the core-loop section."""
     cfg = load_config(default_config())
+    shaped = load_scenario(SCENARIO).config(default_config())
     ours_pd, h = _timed(lambda: run_closed_loop(cfg, DURATION, adaptive=False), repeats)
-    ours_full, _ = _timed(lambda: run_closed_loop(cfg, DURATION, adaptive=True), repeats)
+    ours_full, _ = _timed(lambda: run_closed_loop(shaped, DURATION, adaptive=True), repeats)
     ivp_t, ivp_theta = _timed(lambda: solve_ivp_loop(cfg), max(1, repeats // 2))
     ctl_t, ctl_theta = _timed(lambda: control_loop(cfg), max(1, repeats // 2))
     theta = h.hub_angle
+    with tempfile.TemporaryDirectory() as empty:
+        cold = _start_up(empty)
+    cached = median(_start_up(None) for _ in range(3))
     lines = [
         "## Core loop (ROS-free, 30 s at 1 kHz, paper plant)", "",
         "| loop | wall [s] (median) | faster than real time | vs ours (PD + plant) "
         "| max hub-angle difference [rad] |", "|---|---|---|---|---|",
         f"| ours: PD + plant (sampled, exact ZOH) | {ours_pd:.3f} | {DURATION / ours_pd:.0f}x "
         f"| 1 | - |",
-        f"| ours: shaper + PD + RLS + PPF + plant | {ours_full:.3f} | "
+        f"| ours: shaper + PD + RLS + PPF + plant ({SCENARIO}) | {ours_full:.3f} | "
         f"{DURATION / ours_full:.0f}x | {ours_full / ours_pd:.2f} | - |",
         f"| scipy solve_ivp (RK45, rtol 1e-8), PD + plant | {ivp_t:.3f} | "
         f"{DURATION / ivp_t:.0f}x | {ivp_t / ours_pd:.1f} | "
@@ -100,5 +123,10 @@ def run(repeats: int = 5) -> list[str]:
         f"Median of {repeats} repeats ({max(1, repeats // 2)} for the slower two), side by "
         "side in one process. The hub-angle differences are the cost of sampling: the "
         "continuous loops apply the PD torque continuously, ours holds it for 1 ms as the "
-        "graph does.", ""]
+        "graph does.", "",
+        "Ours is one compiled loop (numba) over the cores' own kernels, the ones the nodes "
+        "call once a sample (`tests/test_kernels.py`: equal bit for bit). The first process "
+        f"on a machine compiles them: {cold:.1f} s from an empty cache, against "
+        f"{cached:.2f} s once cached (`make` fills the cache; each figure: import, load and "
+        "1.5 s of the adaptive loop, in a fresh process).", ""]
     return lines

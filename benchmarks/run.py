@@ -79,6 +79,11 @@ def profile(duration: float = 10.0) -> list[str]:
 def main(argv: list[str]) -> int:
     """Run the chosen sections (default all) and write results.md."""
     chosen = argv or list(SECTIONS)
+    unknown = [name for name in chosen if name not in SECTIONS]
+    if unknown:
+        print(f"benchmarks/run.py: unknown section {unknown[0]!r}; allowed: "
+              f"{', '.join(SECTIONS)}", file=sys.stderr)
+        return 2
     out = ["# Benchmarks", "", "Written by `make bench` (`python benchmarks/run.py`).", "",
            *machine()]
     steps = {
