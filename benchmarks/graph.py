@@ -17,13 +17,13 @@ SCENARIO = "zvd_p50_is_appf"   # every node runs: shaper, PD, RLS, PPF, recorder
 
 def _run(duration: float, *, in_process: bool, realtime: bool = False,
          rate: float | None = None, executor: str = "events",
-         scenario: str = SCENARIO) -> RunResult:
+         scenario: str = SCENARIO, grouped: bool = False) -> RunResult:
     os.environ[EXECUTOR_ENV] = executor
     try:
         with tempfile.TemporaryDirectory() as tmp:
             r = run(RunRequest(load_scenario(scenario), default_config(), Path(tmp),
                                duration_s=duration, in_process=in_process,
-                               realtime=realtime, rate_hz=rate))
+                               grouped=grouped, realtime=realtime, rate_hz=rate))
     finally:
         os.environ.pop(EXECUTOR_ENV, None)
     if r.status != 0:

@@ -17,8 +17,8 @@ from __future__ import annotations
 
 import struct
 from collections.abc import Sequence
-from dataclasses import dataclass
 from functools import cache
+from typing import NamedTuple
 
 from flexarm_ros.messages import NS_PER_S, MessageError
 
@@ -28,8 +28,7 @@ _TIME = struct.Struct("<iI")
 _F64 = struct.Struct("<d")
 
 
-@dataclass(frozen=True)
-class JointStateData:
+class JointStateData(NamedTuple):
     """A decoded JointState: the same field names as the message, plus ``ns``."""
 
     ns: int
@@ -56,25 +55,39 @@ def _names_block(names: tuple[str, ...]) -> bytes:
     return bytes(out)
 
 
+@cache
+def _message_struct(names: tuple[str, ...], counts: tuple[int, int, int]
+                    ) -> tuple[struct.Struct, bytes, tuple[int, int, int]]:
+    """One Struct for a whole JointState of these names and array lengths.
+
+    Fields: header, stamp (sec, nanosec), the names block, then per array its
+    count and values, with the alignment padding as pad bytes. Returns the Struct,
+    the names block, and the positions of the three counts among the fields after
+    the struct's fields (each count is followed by its values).
+    """
+    block = _names_block(names)
+    fmt = [f"<4siI{len(block)}s"]
+    size = 8 + len(block)
+    where, index = [], 4                 # fields: header, sec, nanosec, block, counts...
+    for n in counts:
+        pad = _pad(size, 4)
+        fmt.append(f"{pad}xI")
+        size += pad + 4
+        where.append(index)
+        index += 1 + n
+        if n:
+            pad8 = _pad(size, 8)
+            fmt.append(f"{pad8}x{n}d")
+            size += pad8 + 8 * n
+    return struct.Struct("".join(fmt)), block, (where[0], where[1], where[2])
+
+
 def encode_joint_state(ns: int, names: Sequence[str], position: Sequence[float] = (),
                        velocity: Sequence[float] = (), effort: Sequence[float] = ()) -> bytes:
     """CDR bytes of a stamped JointState (stamp from ``ns`` nanoseconds)."""
-    block = _names_block(tuple(names))
-    parts = [HEADER, _TIME.pack(ns // NS_PER_S, ns % NS_PER_S), block]
-    size = 8 + len(block)
-    for values in (position, velocity, effort):
-        pad = _pad(size, 4)
-        n = len(values)
-        head = bytes(pad) + _U32.pack(n)
-        size += pad + 4
-        if n:
-            pad8 = _pad(size, 8)
-            head += bytes(pad8)
-            size += pad8 + 8 * n
-            parts.append(head + struct.pack(f"<{n}d", *values))
-        else:
-            parts.append(head)
-    return b"".join(parts)
+    st, block, _ = _message_struct(tuple(names), (len(position), len(velocity), len(effort)))
+    return st.pack(HEADER, ns // NS_PER_S, ns % NS_PER_S, block, len(position), *position,
+                   len(velocity), *velocity, len(effort), *effort)
 
 
 def joint_state_layout(data: bytes
@@ -104,8 +117,39 @@ def joint_state_layout(data: bytes
     return msg.name, fields
 
 
+_LAYOUTS: dict[int, tuple[struct.Struct, bytes, tuple[int, int, int],
+                          tuple[int, int, int], tuple[str, ...]]] = {}
+"""Per message length, the layout last decoded at that length (see decode_joint_state)."""
+
+
 def decode_joint_state(data: bytes) -> JointStateData:
     """Parse JointState CDR bytes (trailing bytes, e.g. padding, are ignored).
+
+    A topic's messages share one layout (names and array lengths), so the layout of
+    the last message of each length is kept: a message of that length whose names
+    block and counts match it is unpacked by one Struct call; any other goes
+    through :func:`_decode_joint_state`, which parses field by field.
+    """
+    layout = _LAYOUTS.get(len(data))
+    if layout is not None:
+        st, block, where, counts, names = layout
+        if data[12:12 + len(block)] == block:
+            values = st.unpack_from(data)
+            if (values[where[0]], values[where[1]], values[where[2]]) == counts:
+                p, v, e = where[0] + 1, where[1] + 1, where[2] + 1
+                return JointStateData(values[1] * NS_PER_S + values[2], names,
+                                      values[p:p + counts[0]], values[v:v + counts[1]],
+                                      values[e:e + counts[2]])
+    msg = _decode_joint_state(data)
+    counts = (len(msg.position), len(msg.velocity), len(msg.effort))
+    st, block, where = _message_struct(msg.name, counts)
+    if 0 <= len(data) - st.size < 8 and len(_LAYOUTS) < 64:
+        _LAYOUTS[len(data)] = (st, block, where, counts, msg.name)
+    return msg
+
+
+def _decode_joint_state(data: bytes) -> JointStateData:
+    """Parse JointState CDR bytes field by field.
 
     Offsets below are absolute; alignment is computed on ``offset - 4`` (the CDR
     origin is after the encapsulation header).

@@ -87,7 +87,23 @@ def compose(config_file: Path, bag_dir: Path, adaptive: bool, duration_s: float,
         specs += [("rls_node", {**control, "lockstep": lockstep}),
                   ("ppf_node", {**control, "lockstep": lockstep})]
     specs.append(("recorder_node", {"bag_dir": str(bag_dir), "lockstep": lockstep}))
-    return [NodeSpec(name, *_MODULES[name], params) for name, params in specs]
+    return [node_spec(name, params) for name, params in specs]
+
+
+def node_spec(name: str, params: Mapping[str, Any]) -> NodeSpec:
+    """The :class:`NodeSpec` of node ``name`` (a key of :data:`NODE_TOPICS`)."""
+    return NodeSpec(name, *_MODULES[name], params)
+
+
+CONTAINABLE = ("shaper_node", "pd_node", "rls_node", "ppf_node", "recorder_node")
+"""The nodes :mod:`flexarm_ros.container` can host (the plant keeps its own process,
+where a hardware driver would be)."""
+
+
+def params_file(nodes: list[NodeSpec]) -> dict[str, Any]:
+    """A ROS 2 parameters file (``--params-file``) holding each node's parameters."""
+    return {n.name: {"ros__parameters": {k: list(v) if isinstance(v, tuple) else v
+                                         for k, v in n.params.items()}} for n in nodes}
 
 
 def expected_connections(nodes: list[NodeSpec], realtime: bool,

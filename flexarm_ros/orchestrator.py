@@ -33,7 +33,7 @@ from flexarm_ros.bag.reader import estimator_outcome_fast, message_counts
 from flexarm_ros.closed_loop import build_ppf, build_shaper
 from flexarm_ros.config import Config
 from flexarm_ros.domains import allocate_domain
-from flexarm_ros.graph import NodeSpec, compose, expected_connections
+from flexarm_ros.graph import CONTAINABLE, NodeSpec, compose, expected_connections, params_file
 from flexarm_ros.plant import build_plant_model
 from flexarm_ros.scenarios import Scenario
 from flexarm_ros.schema import ConfigError
@@ -48,10 +48,19 @@ Progress = Callable[[float], None]
 class RunError(RuntimeError):
     """A run that could not complete; the message names what failed."""
 
-    def __init__(self, message: str) -> None:
-        super().__init__(message)
+    def __init__(self, message: str, detail: str = "", timed: bool = False) -> None:
+        super().__init__(message + (f": {detail}" if detail else ""))
         self.detected_unix = time.time()
         """When the orchestrator noticed [s since the epoch]."""
+        self.message, self.detail, self.timed = message, detail, timed
+
+    def at_sample(self, clock_count: int, rate_hz: float) -> str:
+        """The reason with the simulated time the graph had reached: the last of the
+        ``clock_count`` samples the bag holds on /clock (or the message as it is)."""
+        if not self.timed or clock_count <= 0:
+            return str(self)
+        return (f"{self.message} at t = {(clock_count - 1) / rate_hz:.3f} s"
+                + (f": {self.detail}" if self.detail else ""))
 
 
 @dataclass(frozen=True)
@@ -63,6 +72,9 @@ class RunRequest:
     bag_root: Path
     duration_s: float | None = None
     in_process: bool = False
+    grouped: bool = False
+    """Separate processes, but the controllers and the recorder share one
+    (:mod:`flexarm_ros.container`); the plant keeps its own."""
     realtime: bool = False
     rate_hz: float | None = None
     overrides: Mapping[str, Any] = field(default_factory=dict)
@@ -164,14 +176,19 @@ def run(request: RunRequest, progress: Progress | None = None) -> RunResult:
     ConfigError
         For bad configuration or usage, before any bag is created.
     """
+    if request.in_process and request.grouped:
+        raise ConfigError("--grouped is a layout of separate processes; allowed: "
+                          "--grouped or --in-process, not both")
     p = plan(request)
-    result = RunResult(request.scenario.name, 0, "", str(p.bag_dir),
-                       "in-process" if request.in_process else "processes",
+    layout = ("in-process" if request.in_process else
+              "grouped" if request.grouped else "processes")
+    result = RunResult(request.scenario.name, 0, "", str(p.bag_dir), layout,
                        "realtime" if request.realtime else "lockstep", p.rate_hz)
     runner = _run_in_process if request.in_process else _run_processes
     # A run of ours gets a private domain; with a driver, the graph joins the driver's
     # (ROS_DOMAIN_ID of the environment, as any ROS node would).
     lease = (_EnvironmentDomain() if request.external_plant else allocate_domain())
+    failure: RunError | None = None
     with lease:
         try:
             summary, wall = runner(p, request, lease.domain_id, progress)
@@ -179,6 +196,7 @@ def run(request: RunRequest, progress: Progress | None = None) -> RunResult:
             result.status, result.reason = 1, str(exc)
             result.failure_detected_unix = exc.detected_unix
             summary, wall = _read_summary(p.summary_file), 0.0
+            failure = exc
     result.steps = int(summary.get("steps", 0))
     result.sim_time_s = result.steps / p.rate_hz
     result.wall_s = float(summary.get("wall_s", wall))   # the plant's own start-to-end
@@ -189,6 +207,9 @@ def run(request: RunRequest, progress: Progress | None = None) -> RunResult:
     if result.status == 0 and summary.get("exit_status", 0) != 0:
         result.status, result.reason = 1, f"plant_node: {summary.get('error', 'failed')}"
     _add_bag_facts(result, p.bag_dir)
+    if failure is not None:
+        result.reason = failure.at_sample(result.message_counts.get(c.CLOCK_TOPIC.name, 0),
+                                          p.rate_hz)
     if request.external_plant:   # the driver's samples, as the bag holds them
         result.steps = result.message_counts.get(c.HUB_STATE.name, 0)
         result.sim_time_s = result.steps / p.rate_hz
@@ -313,6 +334,26 @@ def child_env(domain_id: int, localhost: bool = True) -> dict[str, str]:
     return env
 
 
+CONTAINER = "controllers"
+"""Name of the process that hosts the controllers and the recorder (grouped layout)."""
+
+
+def _process_groups(nodes: list[NodeSpec], grouped: bool, bag_dir: Path
+                    ) -> dict[str, tuple[list[NodeSpec], list[str]]]:
+    """Process name -> (its nodes, its command line). One node per process, or with
+    ``grouped`` the containable nodes together in :mod:`flexarm_ros.container`."""
+    together = [n for n in nodes if grouped and n.name in CONTAINABLE]
+    groups = {n.name: ([n], [sys.executable, "-m", n.module, *n.ros_args()])
+              for n in nodes if n not in together}
+    if together:
+        params = bag_dir / "container_params.yaml"
+        params.write_text(yaml.safe_dump(params_file(together), sort_keys=False))
+        groups[CONTAINER] = (together, [
+            sys.executable, "-m", "flexarm_ros.container", *(n.name for n in together),
+            "--ros-args", "--params-file", str(params)])
+    return groups
+
+
 def _run_processes(p: _Plan, request: RunRequest, domain_id: int,
                    progress: Progress | None) -> tuple[dict[str, Any], float]:
     import rclpy
@@ -324,45 +365,58 @@ def _run_processes(p: _Plan, request: RunRequest, domain_id: int,
     env = child_env(domain_id, localhost=not request.external_plant)
     procs: dict[str, subprocess.Popen[bytes]] = {}
     handles = []
-    order = [n.name for n in p.nodes]
+    groups = _process_groups(p.nodes, request.grouped, p.bag_dir)
+    order = list(groups)
+    recorder_proc = next(g for g, (nodes, _) in groups.items()
+                         if any(n.name == "recorder_node" for n in nodes))
     ctx = Context()
     rclpy.init(context=ctx, domain_id=domain_id)
     monitor = Node("flexarm_orchestrator", context=ctx)
     clock = [0.0]
-    clock_msg = c.message_class(c.CLOCK_TOPIC.type_name)
-    from rclpy.qos import qos_profile_sensor_data
+    if progress is not None:
+        # one more delivery per sample, to another process: only for a progress display
+        # (a failure's simulated time comes from the bag afterwards)
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-    monitor.create_subscription(
-        clock_msg, c.CLOCK_TOPIC.name,
-        lambda m: clock.__setitem__(0, m.clock.sec + m.clock.nanosec * 1e-9),
-        qos_profile_sensor_data)
+        from flexarm_ros.cdr import decode_clock
+
+        monitor.create_subscription(
+            c.message_class(c.CLOCK_TOPIC.type_name), c.CLOCK_TOPIC.name,
+            lambda data: clock.__setitem__(0, decode_clock(data) * 1e-9),
+            QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT), raw=True)
     from flexarm_ros.node_util import make_executor
 
     ex = make_executor(context=ctx)
     ex.add_node(monitor)
+    from rclpy.task import Future
+
+    never = Future()
 
     def spin_once() -> None:
         ex.spin_once(timeout_sec=POLL_S)
+
+    def spin_poll() -> None:
+        """Handle events for POLL_S (in C++), so the checks run 20 times a second and
+        not once per received message."""
+        ex.spin_until_future_complete(never, timeout_sec=POLL_S)
 
     def alive(finished_ok: tuple[str, ...] = ()) -> None:
         for name, proc in procs.items():
             code = proc.poll()
             if code is not None and name not in finished_ok:
-                tail = _log_tail(logs / f"{name}.log")
-                raise RunError(f"{name} died ({_describe_exit(code)}) at t = "
-                                f"{clock[0]:.3f} s" + (f": {tail}" if tail else ""))
+                raise RunError(f"{name} died ({_describe_exit(code)})",
+                               _log_tail(logs / f"{name}.log"), timed=True)
 
     try:
-        for spec in p.nodes:
-            log = open(logs / f"{spec.name}.log", "wb")
+        for name, (_, command) in groups.items():
+            log = open(logs / f"{name}.log", "wb")
             handles.append(log)
-            procs[spec.name] = subprocess.Popen(
-                [sys.executable, "-m", spec.module, *spec.ros_args()], env=env,
-                stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+            procs[name] = subprocess.Popen(command, env=env, stdout=log,
+                                           stderr=subprocess.STDOUT, start_new_session=True)
         _wait_for_graph(monitor, spin_once, p.nodes, request.realtime,
                         request.discovery_timeout_s, alive)
         if request.external_plant:
-            wall = _watch_external(p.duration_s, alive, spin_once, progress)
+            wall = _watch_external(p.duration_s, alive, spin_poll, progress)
             summary: dict[str, Any] = {"mode": "realtime", "wall_s": wall}
         else:
             _call(monitor, spin_once, "/plant_node/start")
@@ -370,25 +424,24 @@ def _run_processes(p: _Plan, request: RunRequest, domain_id: int,
             plant = procs["plant_node"]
             while plant.poll() is None:
                 alive(("plant_node",))
-                spin_once()
+                spin_poll()
                 if progress is not None:
                     progress(clock[0])
             wall = time.monotonic() - start
             summary = _read_summary(p.summary_file)
             if plant.returncode != 0:
                 reason = summary.get("error") or _log_tail(logs / "plant_node.log")
-                raise RunError(f"plant_node died ({_describe_exit(plant.returncode)}) at t = "
-                               f"{clock[0]:.3f} s: {reason}")
+                raise RunError(f"plant_node died ({_describe_exit(plant.returncode)})", reason,
+                               timed=True)
         alive(("plant_node",))
         _call(monitor, spin_once, "/recorder_node/finish")
         deadline = time.monotonic() + 30.0
-        while procs["recorder_node"].poll() is None and time.monotonic() < deadline:
+        while procs[recorder_proc].poll() is None and time.monotonic() < deadline:
             spin_once()
         return summary, wall
     finally:
-        controllers = [n for n in order if n != "recorder_node"]
-        _stop(procs, controllers)
-        _stop(procs, ["recorder_node"] if "recorder_node" in procs else [])
+        _stop(procs, [n for n in order if n != recorder_proc and n in procs])
+        _stop(procs, [recorder_proc] if recorder_proc in procs else [])
         for h in handles:
             h.close()
         monitor.destroy_node()

@@ -73,3 +73,23 @@ def test_scalars_match_rclpy() -> None:
 def test_malformed_bytes_raise_message_error(data: bytes) -> None:
     with pytest.raises(MessageError):
         decode_joint_state(data)
+
+
+def test_decoder_layout_cache_never_confuses_messages_of_one_length() -> None:
+    """Each message is decoded twice (the second time through the cached layout) and
+    checked against rosbags, mixing messages of equal length with other names or other
+    array lengths, so a stale layout would give wrong values."""
+    messages = [
+        (1, ("hub",), (0.5, 1.5), (), ()),          # same length as the next one
+        (2, ("hub",), (), (2.5, 3.5), ()),
+        (3, ("pzt",), (), (4.5, 5.5), ()),          # same length, other name
+        (4, ("hub",), (0.5, 1.5), (), ()),
+        (5, ("hub", "tip"), (6.0,), (7.0,), ()),    # wrong-length arrays must stay visible
+    ]
+    for ns, names, pos, vel, eff in messages * 2:
+        data = encode_joint_state(ns, names, pos, vel, eff)
+        got = decode_joint_state(data)
+        other = STORE.deserialize_cdr(data, "sensor_msgs/msg/JointState")
+        assert got.ns == ns and got.name == tuple(other.name)
+        assert (list(got.position), list(got.velocity), list(got.effort)) == (
+            list(other.position), list(other.velocity), list(other.effort))

@@ -36,11 +36,13 @@ def _run(tmp: Path, scenario: str, *, in_process: bool, duration: float = SHORT_
 
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory: pytest.TempPathFactory) -> dict[str, RunResult]:
-    """zv_p50_is_appf for 2 s (the flag rises at ~1.17 s) in both layouts, and twice
+    """zv_p50_is_appf for 2 s (the flag rises at ~1.17 s) in the three layouts, and twice
     in process for the determinism check."""
     tmp = tmp_path_factory.mktemp("bags")
     return {
         "processes": _run(tmp, "zv_p50_is_appf", in_process=False, run_id="processes"),
+        "grouped": _run(tmp, "zv_p50_is_appf", in_process=False, grouped=True,
+                        run_id="grouped"),
         "in_process": _run(tmp, "zv_p50_is_appf", in_process=True, run_id="in_process"),
         "again": _run(tmp, "zv_p50_is_appf", in_process=True, run_id="again"),
     }
@@ -56,7 +58,7 @@ def _strict_read(bag: Path) -> dict[str, list]:
 
 
 @pytest.mark.timeout(300)
-@pytest.mark.parametrize("layout", ["processes", "in_process"])
+@pytest.mark.parametrize("layout", ["processes", "grouped", "in_process"])
 def test_every_message_reads_back_with_an_independent_reader(
         recorded: dict[str, RunResult], layout: str) -> None:
     r = recorded[layout]
@@ -75,6 +77,31 @@ def test_every_message_reads_back_with_an_independent_reader(
     assert "storage_identifier: mcap" in meta
 
 
+@pytest.mark.timeout(60)
+def test_grouped_layout_runs_two_processes(recorded: dict[str, RunResult]) -> None:
+    r = recorded["grouped"]
+    assert r.layout == "grouped"
+    logs = sorted(p.name for p in (Path(r.bag) / "logs").iterdir())
+    assert logs == ["controllers.log", "plant_node.log"]
+    params = (Path(r.bag) / "container_params.yaml").read_text()
+    for node in ("shaper_node", "pd_node", "rls_node", "ppf_node", "recorder_node"):
+        assert f"{node}:\n  ros__parameters:" in params
+
+
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize("args, message", [
+    (["plant_node"], "container: error: unknown node 'plant_node'; allowed: shaper_node, "),
+    ([], "container: error: no nodes named; allowed: shaper_node, "),
+], ids=["plant", "none"])
+def test_container_rejects_bad_node_lists_in_one_line(args: list[str], message: str) -> None:
+    with allocate_domain() as lease:
+        out = subprocess.run([sys.executable, "-m", "flexarm_ros.container", *args],
+                             env=child_env(lease.domain_id), capture_output=True, text=True,
+                             timeout=50)
+    assert out.returncode == 2
+    assert out.stderr.strip().startswith(message) and "\n" not in out.stderr.strip()
+
+
 @pytest.mark.timeout(300)
 def test_lockstep_is_deterministic(recorded: dict[str, RunResult]) -> None:
     a, b = read_run(Path(recorded["in_process"].bag)), read_run(Path(recorded["again"].bag))
@@ -86,7 +113,7 @@ def test_lockstep_is_deterministic(recorded: dict[str, RunResult]) -> None:
 
 
 @pytest.mark.timeout(300)
-@pytest.mark.parametrize("layout", ["processes", "in_process"])
+@pytest.mark.parametrize("layout", ["processes", "grouped", "in_process"])
 def test_graph_equals_the_ros_free_loop_step_for_step(recorded: dict[str, RunResult],
                                                       layout: str) -> None:
     cfg = load_scenario("zv_p50_is_appf").config(default_config())

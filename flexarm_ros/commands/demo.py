@@ -27,7 +27,7 @@ def run(args: argparse.Namespace) -> int:
     print()
     status, folder = suite_cmd.run_suite(argparse.Namespace(
         suite="paper", config=None, duration=args.duration, bag_dir=None,
-        in_process=args.in_process, plant="paper", json=False))
+        in_process=args.in_process, grouped=False, plant="paper", json=False))
     report = build_report([folder], folder / "report")
     print(f"report: {report}")
     return status

@@ -28,6 +28,9 @@ def add_common(parser: argparse.ArgumentParser) -> None:
                         help="where bags go (default: bags/)")
     parser.add_argument("--in-process", action="store_true",
                         help="all nodes in one process and one executor")
+    parser.add_argument("--grouped", action="store_true",
+                        help="two processes: the plant, and the controllers with the "
+                             "recorder (flexarm_ros.container)")
     parser.add_argument("--plant", choices=sorted(PLANTS), default="paper",
                         help="paper: rigid + 2 flexible modes; full: the whole FE model")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
@@ -54,7 +57,8 @@ def request_from(args: argparse.Namespace, scenario_name: str, bag_root: Path,
     return RunRequest(
         scenario=load_scenario(scenario_name), base_config=args.config or default_config(),
         bag_root=bag_root, duration_s=args.duration, in_process=args.in_process,
-        realtime=getattr(args, "realtime", False), rate_hz=getattr(args, "rate", None),
+        grouped=args.grouped, realtime=getattr(args, "realtime", False),
+        rate_hz=getattr(args, "rate", None),
         overrides=PLANTS[args.plant], run_id=run_id,
         external_plant=getattr(args, "external_plant", False))
 
@@ -95,7 +99,7 @@ def run(args: argparse.Namespace) -> int:
             bar.update(step)   # tqdm throttles the redraw itself
 
     try:
-        result = orchestrator.run(request, progress)
+        result = orchestrator.run(request, None if args.json else progress)
     finally:
         if bar is not None:
             bar.close()

@@ -46,7 +46,8 @@ def run_suite(args: argparse.Namespace) -> tuple[int, Path]:
         bar.set_description(sc.name)
         request = RunRequest(scenario=sc, base_config=args.config or default_config(),
                              bag_root=folder, duration_s=args.duration,
-                             in_process=args.in_process, overrides=PLANTS[args.plant],
+                             in_process=args.in_process, grouped=args.grouped,
+                             overrides=PLANTS[args.plant],
                              run_id=sc.name)
         results.append(orchestrator.run(request))
     bar.close()

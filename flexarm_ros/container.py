@@ -1,0 +1,67 @@
+"""Several of the graph's nodes in one process and one executor (ROS 2 composition).
+
+``python -m flexarm_ros.container shaper_node pd_node ... --ros-args --params-file F``
+builds the named nodes, each reading its own section of the parameters file
+(``<node name>: ros__parameters: ...``, the standard ROS 2 layout), and spins them
+in one executor, so messages between them never leave the process. The
+orchestrator's ``grouped`` layout runs the plant (or a hardware driver) in one
+process and the controllers with the recorder in this one.
+
+It exits when ROS shuts down (SIGINT, SIGTERM) or, when it hosts the recorder,
+once the recorder has closed its bag.
+"""
+
+from __future__ import annotations
+
+import sys
+from typing import Any
+
+from flexarm_ros.graph import CONTAINABLE, node_spec
+from flexarm_ros.ros_params import EXIT_USAGE
+from flexarm_ros.schema import ConfigError
+
+
+def build(names: list[str]) -> list[Any]:
+    """The nodes called ``names``, in order (rclpy must be initialised)."""
+    allowed = ", ".join(CONTAINABLE)
+    unknown = [n for n in names if n not in CONTAINABLE]
+    if unknown:
+        raise ConfigError(f"unknown node {unknown[0]!r}; allowed: {allowed}")
+    if not names:
+        raise ConfigError(f"no nodes named; allowed: {allowed}")
+    return [node_spec(name, {}).node_class()() for name in names]
+
+
+def main(args: list[str] | None = None) -> None:
+    """Entry point: build the nodes, spin them together, shut down."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.utilities import remove_ros_args
+
+    from flexarm_ros.node_util import make_executor, spin_until
+
+    argv = sys.argv if args is None else args
+    status = 0
+    nodes: list[Any] = []
+    rclpy.init(args=argv)
+    try:
+        nodes = build(remove_ros_args(argv)[1:])
+        executor = make_executor()
+        for node in nodes:
+            executor.add_node(node)
+        recorder = next((n for n in nodes if n.get_name() == "recorder_node"), None)
+        spin_until(executor, lambda: recorder is not None and recorder.finished)
+    except ConfigError as exc:
+        print(f"container: error: {exc}", file=sys.stderr)
+        status = EXIT_USAGE
+    except (KeyboardInterrupt, ExternalShutdownException):
+        status = 0
+    finally:
+        for node in reversed(nodes):
+            node.destroy_node()
+        rclpy.try_shutdown()
+    sys.exit(status)
+
+
+if __name__ == "__main__":
+    main()
