@@ -34,13 +34,15 @@ def _run(duration: float, *, in_process: bool, realtime: bool = False,
 def lockstep(repeats: int = 3, duration: float = 30.0) -> list[str]:
     """RTF and per-step latency of a full 30 s scenario, in process and in processes."""
     rows = []
-    for label, in_process, executor in (
-            ("one process, EventsExecutor", True, "events"),
-            ("separate processes, EventsExecutor", False, "events"),
-            ("one process, SingleThreadedExecutor", True, "single")):
+    for label, in_process, grouped, executor in (
+            ("one process, EventsExecutor", True, False, "events"),
+            ("two processes (plant; controllers + recorder), EventsExecutor", False, True,
+             "events"),
+            ("six processes (one per node), EventsExecutor", False, False, "events"),
+            ("one process, SingleThreadedExecutor", True, False, "single")):
         results = [_run(duration if executor == "events" else 5.0, in_process=in_process,
-                        executor=executor) for _ in range(repeats if executor == "events"
-                                                          else 1)]
+                        grouped=grouped, executor=executor)
+                   for _ in range(repeats if executor == "events" else 1)]
         rtf = median(r.realtime_factor for r in results)
         step = results[len(results) // 2].step_us
         msgs = sum(results[0].message_counts.values()) / results[0].steps
@@ -53,22 +55,28 @@ def lockstep(repeats: int = 3, duration: float = 30.0) -> list[str]:
             "|---|---|---|---|---|---|---|", *rows, "",
             f"Real-time factor: simulated time over the plant's wall time from start to the "
             f"last step; median of {repeats} runs (one 5 s run for the SingleThreadedExecutor). "
-            "A step is the wall time from one sample going out to the next.", ""]
+            "A step is the wall time from one sample going out to the next. Two processes is "
+            "`flexarm run --grouped`: the plant (or a driver) alone, the controllers and the "
+            "recorder in `flexarm_ros.container`.", ""]
 
 
 def realtime(rates: tuple[float, ...] = (250.0, 500.0, 1000.0), duration: float = 30.0
              ) -> list[str]:
     """Deadline misses at several rates, separate processes, wall clock."""
-    rows = []
-    best = None
-    for rate in rates:
-        r = _run(duration, in_process=False, realtime=True, rate=rate)
-        share = r.deadline_misses / max(1, r.steps)
-        rows.append(f"| {rate:g} | {r.steps} | {r.deadline_misses} | {share * 100:.3f} % |")
-        if share < 1e-3:
-            best = rate
-    held = f"{best:g} Hz" if best else "none of the rates tried"
+    rows, held = [], []
+    for label, grouped in (("six processes", False), ("two processes (grouped)", True)):
+        best, held_so_far = None, True
+        for rate in rates:
+            r = _run(duration, in_process=False, realtime=True, rate=rate, grouped=grouped)
+            share = r.deadline_misses / max(1, r.steps)
+            rows.append(f"| {label} | {rate:g} | {r.steps} | {r.deadline_misses} | "
+                        f"{share * 100:.3f} % |")
+            held_so_far = held_so_far and share < 1e-3
+            if held_so_far:             # the highest rate that held, as did all below it
+                best = rate
+        held.append(f"{label}: {best:g} Hz" if best else f"{label}: none of the rates tried")
     return ["## Realtime mode (separate processes, 30 s, scenario zvd_p50_is_appf)", "",
-            "| rate [Hz] | samples | deadline misses | share |", "|---|---|---|---|", *rows,
-            "", f"Highest rate with fewer than 0.1 % missed deadlines: {held}. A miss is a "
-            "tick at which a command answering the previous sample had not arrived.", ""]
+            "| layout | rate [Hz] | samples | deadline misses | share |",
+            "|---|---|---|---|---|", *rows, "",
+            f"Highest rate with fewer than 0.1 % missed deadlines: {'; '.join(held)}. A miss "
+            "is a tick at which a command answering the previous sample had not arrived.", ""]
