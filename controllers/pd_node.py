@@ -33,6 +33,7 @@ class PdNode(Node):
         super().__init__("pd_node", **node_kwargs)
         cfg = load_config(declare_config_file(self))
         self.gains = declare(self, PdParams, field_values(cfg.pd))
+        pd_torque(self.gains, 0.0, 0.0, 0.0, 0.0)     # load the compiled eq. 48 now
         self.sync = declare(self, SyncParams, {"lockstep": False})
         self.rejections = RejectionLog(self.get_logger())
         self._refs: dict[int, tuple[float, float]] = {}

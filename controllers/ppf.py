@@ -162,6 +162,13 @@ class PpfController:
         self.prev[0] = y_now
         self.active = True
 
+    def warm_up(self) -> None:
+        """Load the compiled kernels (a first call costs tens of milliseconds) on
+        throwaway state, so that the first sample of a run does not pay for it."""
+        spare = PpfController(self.design, self.dt)
+        spare.activate(np.ones(len(self.design.gains)), 0.0)
+        spare.step(0.0)
+
     def step(self, y: float) -> float:
         """Consume the sensor voltage [V] at this sample; return V_in [V] (eq. 56)."""
         if not self.active:

@@ -49,6 +49,7 @@ class PpfNode(Node):
         except PpfStabilityError as exc:
             raise ConfigError(str(exc)) from None
         self.controller = PpfController(design, 1.0 / self.rate)
+        self.controller.warm_up()
         self.modes = len(self.params.gains)
         self._sensor_limit = cfg.plant.sensor_limit_v
         self.rejections = RejectionLog(self.get_logger())

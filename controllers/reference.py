@@ -83,6 +83,13 @@ class ShapedReference:
         return (self._times, self._amplitudes, self._duration, self.shaper is not None,
                 self._t0, self._amp, self._state)
 
+    def warm_up(self) -> None:
+        """Load the compiled kernels (a first call costs tens of milliseconds) on
+        throwaway state, so that the first sample of a run does not pay for it."""
+        times, amplitudes, duration, shaped, t0, amp, state = self.kernel_args()
+        reference_at(times, amplitudes, duration, shaped, t0.copy(), amp.copy(), state.copy(),
+                     0.0)
+
     def at(self, t: float) -> tuple[float, float]:
         """Reference angle [rad] and rate [rad/s] at time ``t`` [s]."""
         return reference_at(*self.kernel_args(), float(t)), 0.0

@@ -402,6 +402,13 @@ class RlsEstimator:
         """Estimated damping ratios [1], in the order of :attr:`frequencies_hz`."""
         return self._zetas[:int(self._st[S_COUNT])].copy()
 
+    def warm_up(self) -> None:
+        """Load the compiled kernels (a first call costs tens of milliseconds) on
+        throwaway state, so that the first sample of a run does not pay for it."""
+        spare = RlsEstimator(self.s, self.dt)
+        spare.update(0.0, 0.0)
+        spare.update(0.0, 0.0)
+
     def update(self, torque_prev: float, voltage: float) -> bool:
         """Process one sample; return True on the sample where the flag rises.
 

@@ -44,6 +44,7 @@ class RlsNode(Node):
         self.rate = declare(self, RateParams, {"rate_hz": cfg.plant.rate_hz}).rate_hz
         self.sync = declare(self, SyncParams, {"lockstep": False})
         self.estimator = RlsEstimator(self.params, 1.0 / self.rate)
+        self.estimator.warm_up()
         self.names = estimate_names(self.params.modes)
         self._torque_limit = cfg.plant.torque_limit_nm
         self._sensor_limit = cfg.plant.sensor_limit_v

@@ -48,6 +48,7 @@ class ShaperNode(Node):
         except ValueError as exc:
             raise ConfigError(str(exc)) from None
         self.reference = ShapedReference(shaper)
+        self.reference.warm_up()
         self.reference.set_target(self.ref_params.start_s, self.ref_params.setpoint_rad)
         self.rejections = RejectionLog(self.get_logger())
         self._origin: int | None = None

@@ -17,7 +17,7 @@ import sys
 from typing import Any
 
 from flexarm_ros.graph import CONTAINABLE, node_spec
-from flexarm_ros.ros_params import EXIT_USAGE
+from flexarm_ros.ros_params import run_nodes
 from flexarm_ros.schema import ConfigError
 
 
@@ -32,35 +32,24 @@ def build(names: list[str]) -> list[Any]:
     return [node_spec(name, {}).node_class()() for name in names]
 
 
-def main(args: list[str] | None = None) -> None:
-    """Entry point: build the nodes, spin them together, shut down."""
-    import rclpy
-    from rclpy.executors import ExternalShutdownException
-    from rclpy.utilities import remove_ros_args
-
+def spin(nodes: list[Any]) -> int:
+    """Spin the nodes in one executor until ROS shuts down or the recorder has closed."""
     from flexarm_ros.node_util import make_executor, spin_until
 
+    executor = make_executor()
+    for node in nodes:
+        executor.add_node(node)
+    recorder = next((n for n in nodes if n.get_name() == "recorder_node"), None)
+    spin_until(executor, lambda: recorder is not None and recorder.finished)
+    return 0
+
+
+def main(args: list[str] | None = None) -> None:
+    """Entry point: build the nodes named on the command line, spin them, shut down."""
+    from rclpy.utilities import remove_ros_args
+
     argv = sys.argv if args is None else args
-    status = 0
-    nodes: list[Any] = []
-    rclpy.init(args=argv)
-    try:
-        nodes = build(remove_ros_args(argv)[1:])
-        executor = make_executor()
-        for node in nodes:
-            executor.add_node(node)
-        recorder = next((n for n in nodes if n.get_name() == "recorder_node"), None)
-        spin_until(executor, lambda: recorder is not None and recorder.finished)
-    except ConfigError as exc:
-        print(f"container: error: {exc}", file=sys.stderr)
-        status = EXIT_USAGE
-    except (KeyboardInterrupt, ExternalShutdownException):
-        status = 0
-    finally:
-        for node in reversed(nodes):
-            node.destroy_node()
-        rclpy.try_shutdown()
-    sys.exit(status)
+    run_nodes("container", lambda: build(remove_ros_args(argv)[1:]), spin, argv)
 
 
 if __name__ == "__main__":

@@ -161,6 +161,13 @@ class Plant:
         """Sample time t_k [s]."""
         return self.k * self.model.dt
 
+    def warm_up(self) -> None:
+        """Load the compiled kernels (a first call costs tens of milliseconds) on
+        throwaway state, so that the first sample of a run does not pay for it."""
+        outputs(self.c, self.x, self.model.sensor_limit, np.zeros_like(self._y))
+        advance(self.ad_t, self.b_tau, self.b_v, self.x.copy(), self._scratch.copy(), 0.0, 0.0)
+        limit_inputs(0.0, 0.0, self.model.torque_limit, self.model.actuator_limit)
+
     def sample(self) -> Sample:
         """Outputs at the current sample, sensor saturated at +-limit."""
         outputs(self.c, self.x, self.model.sensor_limit, self._y)

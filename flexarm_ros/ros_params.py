@@ -112,6 +112,16 @@ def field_values(obj: Any) -> dict[str, Any]:
     return {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj)}
 
 
+def freeze_heap() -> None:
+    """Move everything allocated so far (numpy, scipy, numba, rclpy: about a million
+    objects) out of the garbage collector's reach, so that a full collection during the
+    run scans only what the run allocates (milliseconds, not a stall of 100 ms or more)."""
+    import gc
+
+    gc.collect()
+    gc.freeze()
+
+
 def run_node(name: str, make: Callable[[], Any], spin: Callable[[Any], int | None],
              args: list[str] | None = None) -> None:
     """The standard ``main()``: init, build the node, spin, shut down, exit.
@@ -120,22 +130,30 @@ def run_node(name: str, make: Callable[[], Any], spin: Callable[[Any], int | Non
     with status 2; Ctrl-C and an external shutdown exit quietly. ``spin`` may return
     an exit status (for example 1 when a lockstep run timed out).
     """
+    run_nodes(name, lambda: [make()], lambda nodes: spin(nodes[0]), args)
+
+
+def run_nodes(name: str, make: Callable[[], list[Any]],
+              spin: Callable[[list[Any]], int | None], args: list[str] | None = None
+              ) -> None:
+    """:func:`run_node` for a process of several nodes (``make`` returns them all)."""
     import rclpy
     from rclpy.executors import ExternalShutdownException
 
     status = 0
     rclpy.init(args=args if args is not None else sys.argv)
-    node = None
+    nodes: list[Any] = []
     try:
-        node = make()
-        status = int(spin(node) or 0)
+        nodes = make()
+        freeze_heap()
+        status = int(spin(nodes) or 0)
     except ConfigError as exc:
         print(f"{name}: error: {exc}", file=sys.stderr)
         status = EXIT_USAGE
     except (KeyboardInterrupt, ExternalShutdownException):
         status = 0
     finally:
-        if node is not None:
+        for node in reversed(nodes):
             node.destroy_node()
         rclpy.try_shutdown()
     sys.exit(status)

@@ -86,6 +86,7 @@ class PlantNode(Node):
         cfg = dataclasses.replace(base, plant=dataclasses.replace(
             base.plant, rate_hz=p.rate_hz, modes=p.modes))
         self.plant = Plant(build_plant_model(cfg))
+        self.plant.warm_up()
         self.rate = p.rate_hz
         self.steps = round(p.duration_s * p.rate_hz) if p.duration_s > 0 else None
         self.rejections = RejectionLog(self.get_logger())
@@ -93,6 +94,8 @@ class PlantNode(Node):
         self.finished = False
         self.started = False
         self.deadline_misses = 0
+        self.first_misses: list[int] = []
+        """Sample indices of the first (up to 100) deadline misses."""
         self.limited: dict[str, int] = {}
         self.error = ""
         self._started_wall = 0.0
@@ -263,6 +266,8 @@ class PlantNode(Node):
         # command it is driven to zero (and stays there until commands come back).
         if any(not self._fresh[i] for i in self.params.inputs):
             self.deadline_misses += 1
+            if len(self.first_misses) < 100:
+                self.first_misses.append(self.plant.k)
         for name in INPUTS:
             self._misses[name] = 0 if self._fresh[name] else self._misses[name] + 1
             if self._misses[name] >= self.params.watchdog_samples:
@@ -292,7 +297,8 @@ class PlantNode(Node):
         return {"steps": self.plant.k, "sim_time_s": self.plant.time,
                 "exit_status": self.exit_status, "error": self.error,
                 "rejected": dict(self.rejections.counts), "clipped": dict(self.limited),
-                "deadline_misses": self.deadline_misses, "mode": self.params.mode,
+                "deadline_misses": self.deadline_misses,
+                "first_missed_samples": list(self.first_misses), "mode": self.params.mode,
                 "wall_s": max(0.0, self._finished_wall - self._started_wall),
                 "step_us": self._step_stats(),
                 "rate_hz": self.rate}

@@ -97,3 +97,23 @@ def test_kernels_as_plain_python_give_the_same_run() -> None:
     for name in ("hub_angle", "sensor_voltage", "actuator_voltage", "estimates_hz"):
         np.testing.assert_allclose(np.array(plain[name]), compiled[name], rtol=1e-9,
                                    atol=1e-12, err_msg=name)
+
+
+@pytest.mark.timeout(120)
+def test_warm_up_leaves_every_core_as_it_was() -> None:
+    """The nodes call warm_up() at start-up: it must not touch the state of the run."""
+    cfg = _cfg(2, "zvd")
+    pm = build_plant_model(cfg.model)
+    plant, ref = Plant(pm), ShapedReference(build_shaper(cfg.shaper, pm.modes))
+    ref.set_target(0.0, 0.5)
+    rls = RlsEstimator(cfg.rls, pm.dt)
+    ppf = PpfController(build_ppf(cfg.ppf, pm.modes), pm.dt)
+    plant.x[:] = 0.01                                  # a state that a step would change
+    before = (plant.x.copy(), ref.kernel_args()[-1].copy(), rls.theta.copy(), rls.p.copy(),
+              rls.k, ppf.active, ppf.eta.copy())
+    for core in (plant, ref, rls, ppf):
+        core.warm_up()
+    after = (plant.x, ref.kernel_args()[-1], rls.theta, rls.p, rls.k, ppf.active, ppf.eta)
+    for a, b in zip(before, after, strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert plant.k == 0 and plant.rejected == 0
