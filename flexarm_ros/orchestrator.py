@@ -41,6 +41,9 @@ from flexarm_ros.schema import ConfigError
 REALTIME_DEFAULT_HZ = 500.0
 GRACE_S = 3.0
 POLL_S = 0.05
+POST_FAILURE_S = 0.2
+"""Realtime: how long the plant and the recorder run on after a node failed [s], so the
+bag shows the plant's watchdog at work."""
 
 Progress = Callable[[float], None]
 
@@ -439,6 +442,12 @@ def _run_processes(p: _Plan, request: RunRequest, domain_id: int,
         while procs[recorder_proc].poll() is None and time.monotonic() < deadline:
             spin_once()
         return summary, wall
+    except RunError:
+        if request.realtime:    # the plant runs on: record what it did after the failure
+            deadline = time.monotonic() + POST_FAILURE_S
+            while time.monotonic() < deadline:
+                spin_poll()
+        raise
     finally:
         _stop(procs, [n for n in order if n != recorder_proc and n in procs])
         _stop(procs, [recorder_proc] if recorder_proc in procs else [])

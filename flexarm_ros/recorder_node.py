@@ -70,15 +70,29 @@ class RecorderNode(Node):
         self._clock_ns: int | None = 0 if p.lockstep else None
         for topic in c.TOPICS:
             self.writer.add_topic(topic)
-            qos = c.qos_profile(topic.qos, durable=p.lockstep, keep_all=p.lockstep)
-            qos.depth = 1 if topic.qos == c.LATCHED else p.depth
-            self.create_subscription(c.message_class(topic.type_name), topic.name,
-                                     self._callback(topic), qos, raw=True)
+        # Subscribe from the first timer tick, i.e. once an executor spins this node: a
+        # message that reaches a subscription before its executor is attached can be
+        # missed by the EventsExecutor, and whoever waits for our subscriptions to show
+        # up in the graph (the orchestrator) must not start the plant before that.
+        self._subscribed = False
+        self._subscribe_timer = self.create_timer(0.001, self._subscribe)
         from std_srvs.srv import Trigger
 
         self.create_service(Trigger, "~/finish", self._on_finish)
         self._timer = self.create_timer(0.05, self._check_drained)
         self.get_logger().info(f"recording {len(c.TOPICS)} topics to {self.writer.path}")
+
+    def _subscribe(self) -> None:
+        self._subscribe_timer.cancel()
+        if self._subscribed:            # a tick already queued when the timer was cancelled
+            return
+        self._subscribed = True
+        p = self.params
+        for topic in c.TOPICS:
+            qos = c.qos_profile(topic.qos, durable=p.lockstep, keep_all=p.lockstep)
+            qos.depth = 1 if topic.qos == c.LATCHED else p.depth
+            self.create_subscription(c.message_class(topic.type_name), topic.name,
+                                     self._callback(topic), qos, raw=True)
 
     def _callback(self, topic: c.Topic) -> Any:
         stamped = topic.type_name in STAMPED

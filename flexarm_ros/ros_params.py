@@ -113,9 +113,10 @@ def field_values(obj: Any) -> dict[str, Any]:
 
 
 def freeze_heap() -> None:
-    """Move everything allocated so far (numpy, scipy, numba, rclpy: about a million
-    objects) out of the garbage collector's reach, so that a full collection during the
-    run scans only what the run allocates (milliseconds, not a stall of 100 ms or more)."""
+    """Move everything the imports allocated (numpy, scipy, numba, rclpy) out of the
+    garbage collector's reach, so that a full collection during a run scans only what
+    the nodes allocate. Done before the nodes exist: between a node's creation and its
+    executor's first spin nothing should delay."""
     import gc
 
     gc.collect()
@@ -144,8 +145,8 @@ def run_nodes(name: str, make: Callable[[], list[Any]],
     rclpy.init(args=args if args is not None else sys.argv)
     nodes: list[Any] = []
     try:
-        nodes = make()
         freeze_heap()
+        nodes = make()
         status = int(spin(nodes) or 0)
     except ConfigError as exc:
         print(f"{name}: error: {exc}", file=sys.stderr)
