@@ -209,7 +209,10 @@ def test_cli_run_json_names_the_bag_and_the_estimates(tmp_path: Path) -> None:
     (["run", "pd", "--duration", "-1"], "--duration -1.0; allowed: > 0 s"),
     (["run", "pd", "--rate", "20"], "plant.rate_hz = 20 is too low"),
     (["suite", "nope"], "unknown suite 'nope'; allowed: paper"),
-], ids=["unknown-scenario", "negative-duration", "rate-too-low", "unknown-suite"])
+    (["run", "pd", "--grouped", "--in-process"],
+     "--grouped is a layout of separate processes; allowed: --grouped or --in-process"),
+], ids=["unknown-scenario", "negative-duration", "rate-too-low", "unknown-suite",
+        "two-layouts"])
 def test_cli_bad_usage_is_exit_2_in_one_line_with_no_bag(tmp_path: Path, args: list[str],
                                                          message: str) -> None:
     res = _flexarm(*args, "--bag-dir", str(tmp_path))
