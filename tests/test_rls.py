@@ -9,13 +9,8 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from controllers.rls import (
-    RegressorFilters,
-    RlsEstimator,
-    companion,
-    frequencies_from_denominator,
-    polynomial_hold,
-)
+from controllers.rls import RlsEstimator, frequencies_from_denominator
+from controllers.rls_filters import RegressorFilters, companion, polynomial_hold
 from flexarm_ros.config import Config, RlsParams, load_config
 from flexarm_ros.discretize import zoh
 
