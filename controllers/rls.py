@@ -220,6 +220,7 @@ class RlsEstimator:
             hold, settings.excitation_ratio, settings.p0, settings.settle_tolerance,
             2.0 * math.pi * settings.time_scale_hz)
         self._st = np.zeros(8)
+        self._settling = 0
         self._freqs = np.zeros(n)
         self._zetas = np.zeros(n)
         self._window = np.zeros((hold + 1, n // 2))
@@ -275,7 +276,14 @@ class RlsEstimator:
         spare.update(0.0, 0.0)
         spare.update(0.0, 0.0)
 
-    def update(self, torque_prev: float, voltage: float) -> bool:
+    @property
+    def settle_samples(self) -> int:
+        """Samples the regressor filters need to forget their start (20 time constants
+        of the pole of Lambda, 0.4 s by default): no parameter update meanwhile."""
+        pole = self.s.filter_pole * 2.0 * math.pi * self.s.time_scale_hz     # [rad/s]
+        return max(1, round(20.0 / pole / self.dt))
+
+    def update(self, torque_prev: float, voltage: float, skipped: int = 0) -> bool:
         """Process one sample; return True on the sample where the flag rises.
 
         Parameters
@@ -284,5 +292,21 @@ class RlsEstimator:
             Hub torque [N m] held over the interval that ends at this sample.
         voltage
             PZT sensor voltage [V] at this sample.
+        skipped
+            Samples missing since the previous call (lost messages on a realtime
+            link). The filters assume one sample period between calls, so after a gap
+            they restart from this sample and Phi, P stay as they are for
+            :attr:`settle_samples` samples, until the filters' start has died out.
         """
+        if skipped > 0 and not self.converged:
+            self.filters.xu[:] = 0.0
+            self.filters.xy[:] = 0.0
+            self.filters.status[0] = 0.0
+            self._settling = self.settle_samples
+        if self._settling > 0 and not self.converged:
+            self._settling -= 1
+            self._st[S_K] += 1.0
+            self.filters.update(float(torque_prev) / self.s.torque_scale_nm,
+                                float(voltage) / self.s.voltage_scale_v)
+            return False
         return rls_update(*self.kernel_args(), float(torque_prev), float(voltage))

@@ -194,3 +194,33 @@ def test_paper_config_has_seven_parameters(paper_model_config: object) -> None:
 
     cfg: Config = load_config(PAPER_YAML)
     assert cfg.rls.initial == (1.0,) * 7
+
+
+def test_a_gap_in_the_samples_restarts_the_filters_instead_of_biasing(
+        rls_params: RlsParams) -> None:
+    """Realtime links lose samples. Fed across a 40-sample gap as if nothing were
+    missing, the estimator is biased; told of the gap, it restarts its filters, holds
+    its updates while they settle, and still finds the system."""
+    freqs = (2.3, 13.1)
+    plant = two_mode_plant(freqs, (0.01, 0.02), (-40.0, 300.0))
+    torque = excitation(4.0)
+    voltage = simulate(torque, plant)
+    lost = set(range(300, 340))                    # before the flag (it rises at ~1.2 s)
+    results = {}
+    for told in (False, True):
+        est = RlsEstimator(rls_params, DT)
+        prev, skipped = 0.0, 0
+        for k, (tau, v) in enumerate(zip(torque, voltage, strict=True)):
+            if k in lost:
+                skipped += 1
+            else:
+                est.update(prev, v, skipped if told else 0)
+                skipped = 0
+            prev = tau
+        results[told] = est
+    errors = {told: np.abs(est.frequencies_hz / np.array(freqs) - 1).max()
+              for told, est in results.items()}
+    print("relative errors, told / not told of the gap:", errors[True], errors[False])
+    assert results[True].converged
+    assert errors[True] < 1e-5
+    assert errors[False] > 10 * errors[True]
