@@ -51,10 +51,11 @@ class PpfNode(Node):
         self.controller = PpfController(design, 1.0 / self.rate)
         self.controller.warm_up()
         self.modes = len(self.params.gains)
+        self._mode_names = tuple(f"mode_{i + 1}" for i in range(self.modes))
         self._sensor_limit = cfg.plant.sensor_limit_v
         self.rejections = RejectionLog(self.get_logger())
-        self._estimates: dict[int, tuple[np.ndarray, bool]] = {}
-        self._latest: tuple[np.ndarray, bool] | None = None
+        self._estimates: dict[int, tuple[tuple[float, ...], bool]] = {}
+        self._latest: tuple[tuple[float, ...], bool] | None = None
         self._pending: dict[int, float] = {}
         qos = c.qos_profile(c.SENSOR)
         sub_qos = c.qos_profile(c.SENSOR, durable=self.sync.lockstep,
@@ -69,15 +70,15 @@ class PpfNode(Node):
                                f"eq. 52 margin {design.margin:.3g}")
 
     def _on_estimates(self, msg: Any) -> None:
-        try:
-            freqs = np.array([entry(msg, f"mode_{i + 1}", "position", self.rate / 2)
-                              for i in range(self.modes)])
+        try:       # once a sample: plain floats (numpy would cost more than the rest)
+            freqs = tuple(entry(msg, name, "position", self.rate / 2)
+                          for name in self._mode_names)
             flag_value = entry(msg, c.CONVERGED_ENTRY, "position")
             if flag_value not in (0.0, 1.0):
                 raise MessageError(f"'converged' = {flag_value}; allowed: 0 or 1")
             flag = flag_value == 1.0
-            if flag and np.any(freqs <= 0):
-                raise MessageError(f"frequencies {freqs} Hz; allowed: > 0 and <= "
+            if flag and min(freqs) <= 0:
+                raise MessageError(f"frequencies {list(freqs)} Hz; allowed: > 0 and <= "
                                    f"{self.rate / 2:g} (Nyquist)")
         except MessageError as exc:
             self.rejections.reject("estimates", str(exc))
@@ -110,10 +111,10 @@ class PpfNode(Node):
             return
         self._answer(ns, y, previous)
 
-    def _answer(self, ns: int, y: float, estimates: tuple[np.ndarray, bool] | None) -> None:
+    def _answer(self, ns: int, y: float, estimates: tuple[tuple[float, ...], bool] | None) -> None:
         if estimates is not None and estimates[1] and not self.controller.active:
-            self.controller.activate(estimates[0], y)
-            self.get_logger().info(f"PPF on, filters at {estimates[0]} Hz")
+            self.controller.activate(np.array(estimates[0]), y)
+            self.get_logger().info(f"PPF on, filters at {list(estimates[0])} Hz")
         v_in = self.controller.step(y)
         self._pub.publish(encode_joint_state(ns, (c.PZT_ACTUATOR,), effort=(v_in,)))
         for old in [k for k in self._estimates if k < ns]:

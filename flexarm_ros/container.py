@@ -33,7 +33,8 @@ def build(names: list[str]) -> list[Any]:
 
 
 def spin(nodes: list[Any]) -> int:
-    """Spin the nodes in one executor until ROS shuts down or the recorder has closed."""
+    """Spin the nodes in one executor until ROS shuts down or the recorder has closed;
+    1 if the recorder could not write its bag."""
     from flexarm_ros.node_util import make_executor, spin_until
 
     executor = make_executor()
@@ -41,7 +42,7 @@ def spin(nodes: list[Any]) -> int:
         executor.add_node(node)
     recorder = next((n for n in nodes if n.get_name() == "recorder_node"), None)
     spin_until(executor, lambda: recorder is not None and recorder.finished)
-    return 0
+    return 1 if recorder is not None and recorder.error else 0
 
 
 def main(args: list[str] | None = None) -> None:

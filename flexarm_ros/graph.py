@@ -69,8 +69,15 @@ _MODULES = {
 
 
 def compose(config_file: Path, bag_dir: Path, adaptive: bool, duration_s: float,
-            rate_hz: float, realtime: bool, summary_file: Path) -> list[NodeSpec]:
-    """The nodes of one run, plant first and recorder last."""
+            rate_hz: float, realtime: bool, summary_file: Path, in_process: bool = False
+            ) -> list[NodeSpec]:
+    """The nodes of one run, plant first and recorder last.
+
+    In one process the recorder writes through a helper process: the executor's
+    thread is the bottleneck there, and the other core is idle. With separate
+    processes both cores are busy and writing in the callback is faster
+    (benchmarks/results.md).
+    """
     lockstep = not realtime
     common = {"config_file": str(config_file)}
     control = {**common, "rate_hz": float(rate_hz)}
@@ -86,7 +93,8 @@ def compose(config_file: Path, bag_dir: Path, adaptive: bool, duration_s: float,
     if adaptive:
         specs += [("rls_node", {**control, "lockstep": lockstep}),
                   ("ppf_node", {**control, "lockstep": lockstep})]
-    specs.append(("recorder_node", {"bag_dir": str(bag_dir), "lockstep": lockstep}))
+    specs.append(("recorder_node", {"bag_dir": str(bag_dir), "lockstep": lockstep,
+                                    "writer_process": in_process}))
     return [node_spec(name, params) for name, params in specs]
 
 

@@ -63,13 +63,15 @@ def entry(msg: Any, name: str, field: str, limit: float = math.inf) -> float:
         When the entry is missing, the arrays disagree in length, or the value is
         not finite or exceeds ``limit`` in magnitude.
     """
-    names = list(msg.name)
+    names = msg.name
     values = getattr(msg, field)
-    if name not in names:
-        raise MessageError(f"no entry '{name}' in {names}")
+    try:
+        i = names.index(name)
+    except ValueError:
+        raise MessageError(f"no entry '{name}' in {list(names)}") from None
     if len(values) != len(names):
         raise MessageError(f"{field} has {len(values)} values for {len(names)} names")
-    value = float(values[names.index(name)])
+    value = float(values[i])
     if not math.isfinite(value):
         raise MessageError(f"'{name}' {field} is {value}; allowed: a finite number")
     if abs(value) > limit:

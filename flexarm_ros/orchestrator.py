@@ -165,7 +165,7 @@ def plan(request: RunRequest) -> _Plan:
                                           sort_keys=False))
     summary = bag_dir / "plant_summary.json"
     nodes = compose(config_file, bag_dir, sc.adaptive_ppf, duration, cfg.plant.rate_hz,
-                    request.realtime, summary)
+                    request.realtime, summary, in_process=request.in_process)
     if request.external_plant:
         nodes = [n for n in nodes if n.name != "plant_node"]
     return _Plan(cfg, nodes, bag_dir, cfg.plant.rate_hz, duration, summary)
@@ -538,6 +538,8 @@ def _run_in_process(p: _Plan, request: RunRequest, domain_id: int,
             spin_once()
         if plant.exit_status != 0:
             raise RunError(f"plant_node: {plant.error}")
+        if recorder.error:
+            raise RunError(f"recorder_node: {recorder.error}")
         return plant.summary(), wall
     finally:
         for node in reversed(list(made.values())):

@@ -5,8 +5,15 @@ Subscriptions are raw (the bytes as received, which are exact; rclpy's
 its header stamp when it has one, else the latest ``/clock`` time, else the wall
 clock, so a lockstep bag is indexed in simulated time.
 
+With ``writer_process:=true`` the MCAP is written by a helper process
+(:mod:`flexarm_ros.bag.writer_process`): a callback only queues the bytes, and
+the writing (about 3 us a message) runs on another core. That pays when the
+recorder shares a busy executor with other nodes and a core is idle (the
+orchestrator's one-process layout); otherwise writing in the callback is faster.
+
 It stops cleanly on SIGINT or SIGTERM, or on the ``~/finish`` service, which
-first drains what is still arriving (no message for ``drain_s``).
+first drains what is still arriving (no message for ``drain_s``). If the bag
+cannot be written, it logs one line, stops recording and exits with status 1.
 """
 
 from __future__ import annotations
@@ -21,10 +28,11 @@ from rclpy.node import Node
 
 from flexarm_ros import contract as c
 from flexarm_ros.bag.writer import DEFAULT_CHUNK_BYTES, BagWriter
+from flexarm_ros.bag.writer_process import BagWriteError, BagWriterProcess
 from flexarm_ros.node_util import make_executor, spin_until
 from flexarm_ros.paths import default_bag_root
 from flexarm_ros.ros_params import declare, run_node
-from flexarm_ros.schema import spec
+from flexarm_ros.schema import ConfigError, spec
 
 STAMPED = {"sensor_msgs/msg/JointState", "rosgraph_msgs/msg/Clock"}
 """Types whose CDR payload starts with a builtin_interfaces/Time (after the 4-byte
@@ -50,6 +58,8 @@ class RecorderParams:
                           "is lost while discovery completes) and log unstamped messages "
                           "at the latest /clock time (0 before it); false: volatile, wall "
                           "time")
+    writer_process: bool = spec("1", "write the MCAP in a helper process (callbacks only "
+                                "queue the bytes); false: write in the callback")
 
 
 class RecorderNode(Node):
@@ -60,11 +70,18 @@ class RecorderNode(Node):
         self.params = p = declare(self, RecorderParams, {
             "bag_dir": "", "chunk_bytes": DEFAULT_CHUNK_BYTES, "depth": c.HISTORY_DEPTH,
             "drain_s": 0.3,
-            "lockstep": False})
+            "lockstep": False, "writer_process": False})
         directory = Path(p.bag_dir) if p.bag_dir else (
             default_bag_root() / time.strftime("run-%Y%m%d-%H%M%S"))
-        self.writer = BagWriter(directory, p.chunk_bytes)
+        try:
+            self.writer: BagWriter | BagWriterProcess = (
+                BagWriterProcess(directory, p.chunk_bytes) if p.writer_process
+                else BagWriter(directory, p.chunk_bytes))
+        except (BagWriteError, OSError) as exc:
+            raise ConfigError(f"parameter bag_dir: cannot write a bag in {directory}: "
+                              f"{getattr(exc, 'strerror', None) or exc}") from None
         self.finished = False
+        self.error: str | None = None
         self._draining = False
         self._last_message = time.monotonic()
         self._clock_ns: int | None = 0 if p.lockstep else None
@@ -97,15 +114,21 @@ class RecorderNode(Node):
     def _callback(self, topic: c.Topic) -> Any:
         stamped = topic.type_name in STAMPED
         is_clock = topic.name == c.CLOCK_TOPIC.name
+        name = topic.name
 
         def record(data: bytes) -> None:
+            if self.finished:           # closed, or the bag could not be written
+                return
             if stamped:
                 ns = cdr_stamp_ns(data)
                 if is_clock:
                     self._clock_ns = ns
             else:
                 ns = self._clock_ns if self._clock_ns is not None else time.time_ns()
-            self.writer.write(topic.name, bytes(data), ns)
+            try:
+                self.writer.write(name, data, ns)
+            except (BagWriteError, OSError) as exc:
+                self._fail(exc)
             self._last_message = time.monotonic()
 
         return record
@@ -122,16 +145,35 @@ class RecorderNode(Node):
         return response
 
     def _check_drained(self) -> None:
+        if self.finished:
+            return
         if self._draining and time.monotonic() - self._last_message >= self.params.drain_s:
             self.close()
+        elif isinstance(self.writer, BagWriterProcess):
+            try:             # what arrived in the last 50 ms goes to the writer
+                self.writer.flush()
+            except BagWriteError as exc:
+                self._fail(exc)
+
+    def _fail(self, exc: Exception) -> None:
+        """The bag cannot be written: say so once and stop recording."""
+        if self.error is None:
+            self.error = f"recording stopped: {getattr(exc, 'strerror', None) or exc}"
+            self.get_logger().error(self.error)
+        self.close()
 
     def close(self) -> None:
         """Close the bag (idempotent) and mark the node finished."""
-        if not self.finished:
+        if self.finished:
+            return
+        self.finished = True
+        try:
             self.writer.close()
-            self.finished = True
-            counts = {name: ch.count for name, ch in self.writer.channels.items() if ch.count}
-            self.get_logger().info(f"closed {self.writer.directory} with {counts}")
+        except (BagWriteError, OSError) as exc:
+            self._fail(exc)
+            return
+        counts = {name: n for name, n in _counts(self.writer).items() if n}
+        self.get_logger().info(f"closed {self.writer.directory} with {counts}")
 
     def destroy_node(self) -> None:
         """Close the bag before the node goes (SIGINT, SIGTERM, end of run)."""
@@ -139,12 +181,20 @@ class RecorderNode(Node):
         super().destroy_node()
 
 
+def _counts(writer: BagWriter | BagWriterProcess) -> dict[str, int]:
+    """Messages per topic that ``writer`` took."""
+    if isinstance(writer, BagWriterProcess):
+        return dict(writer.counts)
+    return {name: ch.count for name, ch in writer.channels.items()}
+
+
 def spin(node: RecorderNode) -> int:
-    """Record until ``~/finish`` has drained, or until ROS shuts down."""
+    """Record until ``~/finish`` has drained, or until ROS shuts down; 1 if the bag
+    could not be written."""
     executor = make_executor()
     executor.add_node(node)
     spin_until(executor, lambda: node.finished)
-    return 0
+    return 1 if node.error else 0
 
 
 def main(args: list[str] | None = None) -> None:

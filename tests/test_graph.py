@@ -260,7 +260,9 @@ def test_scenario_files_are_the_papers_fourteen() -> None:
 
 @pytest.mark.timeout(120)
 @pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
-def test_recorder_closes_a_complete_bag_on_a_signal(tmp_path: Path, sig: str) -> None:
+@pytest.mark.parametrize("writer_process", ["false", "true"])
+def test_recorder_closes_a_complete_bag_on_a_signal(tmp_path: Path, sig: str,
+                                                    writer_process: str) -> None:
     import signal
 
     import rclpy
@@ -274,7 +276,8 @@ def test_recorder_closes_a_complete_bag_on_a_signal(tmp_path: Path, sig: str) ->
     bag = tmp_path / "bag"
     with allocate_domain() as lease:
         rec = subprocess.Popen([sys.executable, "-m", "flexarm_ros.recorder_node",
-                                "--ros-args", "-p", f"bag_dir:={bag}"],
+                                "--ros-args", "-p", f"bag_dir:={bag}",
+                                "-p", f"writer_process:={writer_process}"],
                                env=child_env(lease.domain_id), stdout=subprocess.DEVNULL,
                                stderr=subprocess.PIPE, text=True)
         ctx = Context()
