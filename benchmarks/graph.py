@@ -2,11 +2,16 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from statistics import median
+from typing import Any
 
+from flexarm_ros import orchestrator
 from flexarm_ros.node_util import EXECUTOR_ENV
 from flexarm_ros.orchestrator import RunRequest, RunResult, run
 from flexarm_ros.paths import default_config
@@ -58,6 +63,42 @@ def lockstep(repeats: int = 3, duration: float = 30.0) -> list[str]:
             "A step is the wall time from one sample going out to the next. Two processes is "
             "`flexarm run --grouped`: the plant (or a driver) alone, the controllers and the "
             "recorder in `flexarm_ros.container`.", ""]
+
+
+@contextmanager
+def _writer_process(on: bool) -> Iterator[None]:
+    """Runs in this block give the recorder ``writer_process:=on`` in every layout."""
+    original = orchestrator.compose
+
+    def compose(*args: Any, **kwargs: Any) -> list[Any]:
+        return [dataclasses.replace(n, params={**n.params, "writer_process": on})
+                if n.name == "recorder_node" else n for n in original(*args, **kwargs)]
+
+    orchestrator.compose = compose      # type: ignore[assignment]
+    try:
+        yield
+    finally:
+        orchestrator.compose = original  # type: ignore[assignment]
+
+
+def recorder_writer(repeats: int = 3, duration: float = 30.0) -> list[str]:
+    """Where the recorder writes the bag, side by side in each layout (runs alternate)."""
+    rows = []
+    for label, in_process, grouped in (("one process", True, False),
+                                       ("two processes (grouped)", False, True)):
+        rtf: dict[bool, list[float]] = {False: [], True: []}
+        for _ in range(repeats):
+            for on in (False, True):
+                with _writer_process(on):
+                    rtf[on].append(_run(duration, in_process=in_process,
+                                        grouped=grouped).realtime_factor)
+        off, on = median(rtf[False]), median(rtf[True])
+        rows.append(f"| {label} | {off:.2f} | {on:.2f} | {on / off:.2f} |")
+    return [f"## Where the recorder writes the bag (lockstep, 1 kHz, {duration:g} s)", "",
+            "| layout | RTF, written in the callback | RTF, helper process | ratio |",
+            "|---|---|---|---|", *rows, "",
+            f"Median of {repeats} runs each, alternating. The orchestrator uses the helper "
+            "process in one process only.", ""]
 
 
 def realtime(rates: tuple[float, ...] = (250.0, 500.0, 1000.0), duration: float = 30.0

@@ -17,7 +17,7 @@ from flexarm_ros.orchestrator import child_env
 SECONDS = 5.0
 
 
-def _offer(rate: float, tmp: Path) -> tuple[int, int]:
+def _offer(rate: float, tmp: Path, writer_process: bool) -> tuple[int, int]:
     """Publish ``rate`` messages/s for SECONDS to a recorder process; (sent, recorded)."""
     import rclpy
     from rclpy.context import Context
@@ -25,10 +25,11 @@ def _offer(rate: float, tmp: Path) -> tuple[int, int]:
 
     from flexarm_ros.node_util import make_executor
 
-    bag = tmp / f"rate{int(rate)}"
+    bag = tmp / f"rate{int(rate)}_{'process' if writer_process else 'callback'}"
     with allocate_domain() as lease:
         rec = subprocess.Popen([sys.executable, "-m", "flexarm_ros.recorder_node",
-                                "--ros-args", "-p", f"bag_dir:={bag}", "-p", "lockstep:=true"],
+                                "--ros-args", "-p", f"bag_dir:={bag}", "-p", "lockstep:=true",
+                                "-p", f"writer_process:={str(writer_process).lower()}"],
                                env=child_env(lease.domain_id), stdout=subprocess.DEVNULL,
                                stderr=subprocess.DEVNULL)
         ctx = Context()
@@ -63,20 +64,24 @@ def _offer(rate: float, tmp: Path) -> tuple[int, int]:
 
 
 def sustained(rates: tuple[float, ...] = (5000.0, 10000.0, 20000.0, 40000.0)) -> list[str]:
-    """Offer increasing rates; report what the recorder kept."""
-    rows = []
-    best = None
+    """Offer increasing rates; report what the recorder kept, for both ways of writing."""
+    rows, held = [], []
     with tempfile.TemporaryDirectory() as tmp:
-        for rate in rates:
-            sent, got = _offer(rate, Path(tmp))
-            rows.append(f"| {rate:g} | {sent} | {got} | {sent - got} |")
-            if got == sent:
-                best = rate
+        for writer_process in (False, True):
+            label = "helper process" if writer_process else "in the callback"
+            best = None
+            for rate in rates:
+                sent, got = _offer(rate, Path(tmp), writer_process)
+                rows.append(f"| {label} | {rate:g} | {sent} | {got} | {sent - got} |")
+                if got == sent:
+                    best = rate
+            held.append(f"{label}: {f'{best:g} msg/s' if best else 'none of those tried'}")
     return ["## Recorder throughput (one JointState topic, separate processes, 5 s each)", "",
-            "| offered [msg/s] | sent | recorded | lost |", "|---|---|---|---|", *rows, "",
-            f"Highest offered rate recorded without loss: "
-            f"{f'{best:g} msg/s' if best else 'none of those tried'}. The graph at 1 kHz "
-            "needs about 7 000 msg/s (seven per-sample topics).", ""]
+            "| bag written | offered [msg/s] | sent | recorded | lost |", "|---|---|---|---|---|",
+            *rows, "",
+            f"Highest offered rate recorded without loss: {'; '.join(held)}. The graph at "
+            "1 kHz needs about 7 000 msg/s (seven per-sample topics). `writer_process` is the "
+            "recorder parameter that picks the helper process.", ""]
 
 
 def bag_size(result_bag: Path, simulated_s: float) -> list[str]:

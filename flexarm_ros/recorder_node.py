@@ -77,9 +77,11 @@ class RecorderNode(Node):
             self.writer: BagWriter | BagWriterProcess = (
                 BagWriterProcess(directory, p.chunk_bytes) if p.writer_process
                 else BagWriter(directory, p.chunk_bytes))
-        except (BagWriteError, OSError) as exc:
+        except BagWriteError as exc:
+            raise ConfigError(f"parameter bag_dir: {exc}") from None
+        except OSError as exc:
             raise ConfigError(f"parameter bag_dir: cannot write a bag in {directory}: "
-                              f"{getattr(exc, 'strerror', None) or exc}") from None
+                              f"{exc.strerror or exc}") from None
         self.finished = False
         self.error: str | None = None
         self._draining = False

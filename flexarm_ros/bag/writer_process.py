@@ -179,7 +179,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         counts = _serve(Path(args[0]), int(args[1]))
     except OSError as exc:
-        print(f"bag writer: cannot write {args[0]}: {exc.strerror or exc}", file=sys.stderr)
+        print(f"cannot write a bag in {args[0]}: {exc.strerror or exc}", file=sys.stderr)
         return 1
     print(json.dumps(counts))
     return 0
