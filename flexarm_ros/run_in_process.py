@@ -1,0 +1,82 @@
+"""The orchestrator's runner for one process: every node in one executor."""
+
+from __future__ import annotations
+
+import time
+from typing import TYPE_CHECKING, Any
+
+from flexarm_ros.run_support import (
+    POLL_S,
+    Plan,
+    Progress,
+    RunError,
+    wait_for_graph,
+    watch_external,
+)
+
+if TYPE_CHECKING:
+    from flexarm_ros.orchestrator import RunRequest
+
+
+def run_in_process(p: Plan, request: RunRequest, domain_id: int,
+                   progress: Progress | None) -> tuple[dict[str, Any], float]:
+    """Run the plan in this process; the plant's summary and its wall time [s]."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+
+    from flexarm_ros.node_util import make_executor
+
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain_id)
+    made: dict[str, Any] = {}
+    try:
+        from rclpy.logging import LoggingSeverity, get_logger
+
+        for spec in p.nodes:
+            get_logger(spec.name).set_level(LoggingSeverity.WARN)   # the summary says it
+            overrides = [Parameter(k, value=v) for k, v in spec.params.items()]
+            made[spec.name] = spec.node_class()(context=ctx, parameter_overrides=overrides)
+        monitor = Node("flexarm_orchestrator", context=ctx)
+        made["flexarm_orchestrator"] = monitor
+        ex = make_executor(context=ctx)
+        for node in made.values():
+            ex.add_node(node)
+
+        def spin_once() -> None:
+            ex.spin_once(timeout_sec=POLL_S)
+
+        wait_for_graph(monitor, spin_once, p.nodes, request.realtime,
+                        request.discovery_timeout_s, lambda: None)
+        recorder = made["recorder_node"]
+        if request.external_plant:
+            wall = watch_external(p.duration_s, lambda: None, spin_once, progress)
+            recorder.request_finish()
+            while not recorder.finished:
+                spin_once()
+            return {"mode": "realtime", "wall_s": wall}, wall
+        plant = made["plant_node"]
+        start = time.monotonic()
+        plant.start()
+        while not plant.finished:   # events run in C++ between the 0.1 s checks
+            if not rclpy.ok(context=ctx):
+                raise RunError("interrupted")
+            ex.spin_until_future_complete(plant.done, timeout_sec=0.1)
+            if progress is not None:
+                progress(plant.plant.time)
+        wall = time.monotonic() - start
+        plant.write_summary()
+        recorder.request_finish()
+        deadline = time.monotonic() + 30.0
+        while not recorder.finished and time.monotonic() < deadline:
+            spin_once()
+        if plant.exit_status != 0:
+            raise RunError(f"plant_node: {plant.error}")
+        if recorder.error:
+            raise RunError(f"recorder_node: {recorder.error}")
+        return plant.summary(), wall
+    finally:
+        for node in reversed(list(made.values())):
+            node.destroy_node()
+        ctx.try_shutdown()

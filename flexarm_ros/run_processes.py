@@ -1,0 +1,209 @@
+"""The orchestrator's runner for separate processes: a process per node, or grouped.
+
+Each node (or the :mod:`flexarm_ros.container` of the controllers and the
+recorder) is started with its parameters and its own log file, in its own
+session, so only the orchestrator stops it: SIGINT, then SIGTERM, then SIGKILL.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Mapping
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import yaml
+
+from flexarm_ros import contract as c
+from flexarm_ros.graph import CONTAINABLE, NodeSpec, params_file
+from flexarm_ros.run_support import (
+    GRACE_S,
+    POLL_S,
+    POST_FAILURE_S,
+    Plan,
+    Progress,
+    RunError,
+    call_service,
+    read_summary,
+    wait_for_graph,
+    watch_external,
+)
+
+if TYPE_CHECKING:
+    from flexarm_ros.orchestrator import RunRequest
+
+
+def _describe_exit(code: int) -> str:
+    if code < 0:
+        try:
+            return f"killed by {signal.Signals(-code).name}"
+        except ValueError:
+            return f"killed by signal {-code}"
+    return f"exit status {code}"
+
+
+def _stop(procs: Mapping[str, subprocess.Popen[bytes]], order: list[str]) -> None:
+    """SIGINT, then SIGTERM, then SIGKILL, each after a grace period."""
+    for sig, grace in ((signal.SIGINT, GRACE_S), (signal.SIGTERM, GRACE_S),
+                       (signal.SIGKILL, GRACE_S)):
+        live = [n for n in order if procs[n].poll() is None]
+        if not live:
+            return
+        for n in live:
+            procs[n].send_signal(sig)
+        deadline = time.monotonic() + grace
+        while time.monotonic() < deadline and any(procs[n].poll() is None for n in live):
+            time.sleep(POLL_S)
+
+
+def child_env(domain_id: int, localhost: bool = True) -> dict[str, str]:
+    """Environment of the node processes: the run's domain, localhost discovery (not with
+    an external driver, which may be on another machine)."""
+    env = dict(os.environ)
+    env["ROS_DOMAIN_ID"] = str(domain_id)
+    if localhost:
+        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    prefixes = [p for p in env.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
+    if sys.prefix not in prefixes:
+        prefixes.append(sys.prefix)
+    env["AMENT_PREFIX_PATH"] = os.pathsep.join(prefixes)
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+CONTAINER = "controllers"
+"""Name of the process that hosts the controllers and the recorder (grouped layout)."""
+
+
+def _process_groups(nodes: list[NodeSpec], grouped: bool, bag_dir: Path
+                    ) -> dict[str, tuple[list[NodeSpec], list[str]]]:
+    """Process name -> (its nodes, its command line). One node per process, or with
+    ``grouped`` the containable nodes together in :mod:`flexarm_ros.container`."""
+    together = [n for n in nodes if grouped and n.name in CONTAINABLE]
+    groups = {n.name: ([n], [sys.executable, "-m", n.module, *n.ros_args()])
+              for n in nodes if n not in together}
+    if together:
+        params = bag_dir / "container_params.yaml"
+        params.write_text(yaml.safe_dump(params_file(together), sort_keys=False))
+        groups[CONTAINER] = (together, [
+            sys.executable, "-m", "flexarm_ros.container", *(n.name for n in together),
+            "--ros-args", "--params-file", str(params)])
+    return groups
+
+
+def run_processes(p: Plan, request: RunRequest, domain_id: int,
+                  progress: Progress | None) -> tuple[dict[str, Any], float]:
+    """Run the plan in separate processes; the plant's summary and its wall time [s]."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.node import Node
+
+    logs = p.bag_dir / "logs"
+    logs.mkdir(exist_ok=True)
+    env = child_env(domain_id, localhost=not request.external_plant)
+    procs: dict[str, subprocess.Popen[bytes]] = {}
+    handles = []
+    groups = _process_groups(p.nodes, request.grouped, p.bag_dir)
+    order = list(groups)
+    recorder_proc = next(g for g, (nodes, _) in groups.items()
+                         if any(n.name == "recorder_node" for n in nodes))
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain_id)
+    monitor = Node("flexarm_orchestrator", context=ctx)
+    clock = [0.0]
+    if progress is not None:
+        # one more delivery per sample, to another process: only for a progress display
+        # (a failure's simulated time comes from the bag afterwards)
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+        from flexarm_ros.cdr import decode_clock
+
+        monitor.create_subscription(
+            c.message_class(c.CLOCK_TOPIC.type_name), c.CLOCK_TOPIC.name,
+            lambda data: clock.__setitem__(0, decode_clock(data) * 1e-9),
+            QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT), raw=True)
+    from flexarm_ros.node_util import make_executor
+
+    ex = make_executor(context=ctx)
+    ex.add_node(monitor)
+    from rclpy.task import Future
+
+    never = Future()
+
+    def spin_once() -> None:
+        ex.spin_once(timeout_sec=POLL_S)
+
+    def spin_poll() -> None:
+        """Handle events for POLL_S (in C++), so the checks run 20 times a second and
+        not once per received message."""
+        ex.spin_until_future_complete(never, timeout_sec=POLL_S)
+
+    def alive(finished_ok: tuple[str, ...] = ()) -> None:
+        for name, proc in procs.items():
+            code = proc.poll()
+            if code is not None and name not in finished_ok:
+                raise RunError(f"{name} died ({_describe_exit(code)})",
+                               _log_tail(logs / f"{name}.log"), timed=True)
+
+    try:
+        for name, (_, command) in groups.items():
+            log = open(logs / f"{name}.log", "wb")
+            handles.append(log)
+            procs[name] = subprocess.Popen(command, env=env, stdout=log,
+                                           stderr=subprocess.STDOUT, start_new_session=True)
+        wait_for_graph(monitor, spin_once, p.nodes, request.realtime,
+                       request.discovery_timeout_s, alive)
+        if request.external_plant:
+            wall = watch_external(p.duration_s, alive, spin_poll, progress)
+            summary: dict[str, Any] = {"mode": "realtime", "wall_s": wall}
+        else:
+            call_service(monitor, spin_once, "/plant_node/start")
+            start = time.monotonic()
+            plant = procs["plant_node"]
+            while plant.poll() is None:
+                alive(("plant_node",))
+                spin_poll()
+                if progress is not None:
+                    progress(clock[0])
+            wall = time.monotonic() - start
+            summary = read_summary(p.summary_file)
+            if plant.returncode != 0:
+                reason = summary.get("error") or _log_tail(logs / "plant_node.log")
+                raise RunError(f"plant_node died ({_describe_exit(plant.returncode)})", reason,
+                               timed=True)
+        alive(("plant_node",))
+        call_service(monitor, spin_once, "/recorder_node/finish")
+        deadline = time.monotonic() + 30.0
+        while procs[recorder_proc].poll() is None and time.monotonic() < deadline:
+            spin_once()
+        return summary, wall
+    except RunError:
+        if request.realtime:    # the plant runs on: record what it did after the failure
+            deadline = time.monotonic() + POST_FAILURE_S
+            while time.monotonic() < deadline:
+                spin_poll()
+        raise
+    finally:
+        _stop(procs, [n for n in order if n != recorder_proc and n in procs])
+        _stop(procs, [recorder_proc] if recorder_proc in procs else [])
+        for h in handles:
+            h.close()
+        monitor.destroy_node()
+        ctx.try_shutdown()
+
+
+def _log_tail(path: Path) -> str:
+    """The last error-looking line of a node's log, for the failure reason."""
+    try:
+        lines = [ln.strip() for ln in path.read_text(errors="replace").splitlines()
+                 if ln.strip()]
+    except OSError:
+        return ""
+    for ln in reversed(lines):
+        if "ERROR" in ln or "error" in ln:
+            return ln[-300:]
+    return lines[-1][-300:] if lines else ""

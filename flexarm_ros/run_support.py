@@ -1,0 +1,116 @@
+"""What the orchestrator's two runners share: the run's plan, failures, discovery.
+
+The runners are :mod:`flexarm_ros.run_processes` (a process per node, or the
+grouped layout) and :mod:`flexarm_ros.run_in_process` (one executor).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from flexarm_ros.config import Config
+from flexarm_ros.graph import NodeSpec, expected_connections
+
+GRACE_S = 3.0
+POLL_S = 0.05
+POST_FAILURE_S = 0.2
+"""Realtime: how long the plant and the recorder run on after a node failed [s], so the
+bag shows the plant's watchdog at work."""
+
+Progress = Callable[[float], None]
+
+
+class RunError(RuntimeError):
+    """A run that could not complete; the message names what failed."""
+
+    def __init__(self, message: str, detail: str = "", timed: bool = False) -> None:
+        super().__init__(message + (f": {detail}" if detail else ""))
+        self.detected_unix = time.time()
+        """When the orchestrator noticed [s since the epoch]."""
+        self.message, self.detail, self.timed = message, detail, timed
+
+    def at_sample(self, clock_count: int, rate_hz: float) -> str:
+        """The reason with the simulated time the graph had reached: the last of the
+        ``clock_count`` samples the bag holds on /clock (or the message as it is)."""
+        if not self.timed or clock_count <= 0:
+            return str(self)
+        return (f"{self.message} at t = {(clock_count - 1) / rate_hz:.3f} s"
+                + (f": {self.detail}" if self.detail else ""))
+
+
+@dataclass
+class Plan:
+    """A validated run: its configuration, nodes, bag folder, rate and length."""
+
+    cfg: Config
+    nodes: list[NodeSpec]
+    bag_dir: Path
+    rate_hz: float
+    duration_s: float
+    summary_file: Path
+
+
+def wait_for_graph(node: Any, spin_once: Callable[[], None], nodes: list[NodeSpec],
+                   realtime: bool, timeout_s: float, alive: Callable[[], None]) -> None:
+    """Spin until every expected connection and the plant's start service exist."""
+    from std_srvs.srv import Trigger
+
+    external = all(n.name != "plant_node" for n in nodes)
+    expected = expected_connections(nodes, realtime, external_plant=external)
+    client = None if external else node.create_client(Trigger, "/plant_node/start")
+    deadline = time.monotonic() + timeout_s
+    missing: list[str] = []
+    while time.monotonic() < deadline:
+        alive()
+        spin_once()
+        missing = [
+            f"{t} ({node.count_publishers(t)}/{p} publishers, "
+            f"{node.count_subscribers(t)}/{s} subscribers)"
+            for t, (p, s) in expected.items()
+            if node.count_publishers(t) < p or node.count_subscribers(t) < s]
+        if not missing and (client is None or client.service_is_ready()):
+            return
+    raise RunError(f"discovery did not complete in {timeout_s:g} s: "
+                    + ("; ".join(missing) if missing else "no /plant_node/start service"))
+
+
+def call_service(node: Any, spin_once: Callable[[], None], name: str, timeout_s: float = 10.0
+                 ) -> None:
+    from std_srvs.srv import Trigger
+
+    client = node.create_client(Trigger, name)
+    deadline = time.monotonic() + timeout_s
+    while not client.service_is_ready():
+        if time.monotonic() > deadline:
+            raise RunError(f"service {name} is not available")
+        spin_once()
+    future = client.call_async(Trigger.Request())
+    while not future.done():
+        if time.monotonic() > deadline:
+            raise RunError(f"service {name} did not answer")
+        spin_once()
+
+
+def watch_external(duration_s: float, alive: Callable[[], None],
+                   spin_once: Callable[[], None], progress: Progress | None) -> float:
+    """Record for ``duration_s`` of wall time while watching the nodes."""
+    start = time.monotonic()
+    while (elapsed := time.monotonic() - start) < duration_s:
+        alive()
+        spin_once()
+        if progress is not None:
+            progress(elapsed)
+    return time.monotonic() - start
+
+
+def read_summary(path: Path) -> dict[str, Any]:
+    """The plant's JSON summary, or {} if it wrote none (it died first)."""
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
