@@ -2,8 +2,10 @@
 
 Subscriptions are raw (the bytes as received, which are exact; rclpy's
 ``serialize_message`` pads its output in this build). A message's log time is
-its header stamp when it has one, else the latest ``/clock`` time, else the wall
-clock, so a lockstep bag is indexed in simulated time.
+its header stamp when it has one. An unstamped one (``Bool``, ``Float64``) gets, in
+lockstep, the latest sample time t_k seen on ``/clock``, the hub state or the sensor
+voltage (the plant sends ``/clock`` after the sample's data), else the wall clock, so
+a lockstep bag is indexed in simulated time.
 
 With ``writer_process:=true`` the MCAP is written by a helper process
 (:mod:`flexarm_ros.bag.writer_process`): a callback only queues the bytes, and
@@ -37,6 +39,9 @@ from flexarm_ros.schema import ConfigError, spec
 STAMPED = {"sensor_msgs/msg/JointState", "rosgraph_msgs/msg/Clock"}
 """Types whose CDR payload starts with a builtin_interfaces/Time (after the 4-byte
 encapsulation header): the Header's stamp, or Clock's clock."""
+SAMPLE_TOPICS = {c.CLOCK_TOPIC.name, c.HUB_STATE.name, c.PZT_SENSOR_TOPIC.name}
+"""The plant's (or a driver's) per-sample topics: their stamps are the sample time t_k
+(the shaper's reference runs a sample ahead, and is not one of them)."""
 
 
 def cdr_stamp_ns(data: bytes) -> int:
@@ -56,8 +61,8 @@ class RecorderParams:
     drain_s: float = spec("s", "quiet time that ends a ~/finish drain", low=0.0, high=60.0)
     lockstep: bool = spec("1", "a simulated-time run: ask for transient-local data (nothing "
                           "is lost while discovery completes) and log unstamped messages "
-                          "at the latest /clock time (0 before it); false: volatile, wall "
-                          "time")
+                          "at the latest sample time on /clock, the hub state or the "
+                          "sensor (0 before it); false: volatile, wall time")
     writer_process: bool = spec("1", "write the MCAP in a helper process (callbacks only "
                                 "queue the bytes); false: write in the callback")
 
@@ -115,7 +120,7 @@ class RecorderNode(Node):
 
     def _callback(self, topic: c.Topic) -> Any:
         stamped = topic.type_name in STAMPED
-        is_clock = topic.name == c.CLOCK_TOPIC.name
+        ticks = topic.name in SAMPLE_TOPICS
         name = topic.name
 
         def record(data: bytes) -> None:
@@ -123,8 +128,8 @@ class RecorderNode(Node):
                 return
             if stamped:
                 ns = cdr_stamp_ns(data)
-                if is_clock:
-                    self._clock_ns = ns
+                if ticks and self._clock_ns is not None and ns > self._clock_ns:
+                    self._clock_ns = ns     # lockstep: the latest sample time seen
             else:
                 ns = self._clock_ns if self._clock_ns is not None else time.time_ns()
             try:

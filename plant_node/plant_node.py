@@ -7,7 +7,7 @@ subscribes to the hub torque and the actuator voltage. The topic contract is in
 Modes
 -----
 lockstep
-    Simulated time. The node publishes ``/clock`` and the sample ``t_k``, waits for
+    Simulated time. The node publishes the sample ``t_k`` and ``/clock``, waits for
     the commands stamped ``t_k`` on each input of ``inputs``, then advances
     one step. A missing command is an error after ``command_timeout_s``.
 realtime
@@ -165,15 +165,21 @@ class PlantNode(Node):
         return self._t0_ns + stamp_ns(k, self.rate)
 
     def _publish_sample(self) -> None:
+        """Publish sample k: the hub state and the sensor voltage, then ``/clock`` t_k.
+
+        The data go first because the controllers answer them: a publish costs 20-50 us
+        (Fast DDS delivers in the calling thread), and /clock, which only the recorder
+        and ``use_sim_time`` nodes read, then goes out while the controllers already
+        work (about 1.2x the two-process rate, ``benchmarks/``)."""
         ns = self._stamp(self.plant.k)
-        if self._pub_clock is not None:
-            self._pub_clock.publish(encode_clock(ns))
         s = self.plant.sample()
         tau = self._applied_torque if self.plant.k > 0 else 0.0
         self._pub_state.publish(encode_joint_state(
             ns, (c.HUB_JOINT, c.TIP_JOINT), (s.hub_angle, s.tip_deflection),
             (s.hub_rate, s.tip_rate), (tau, 0.0)))
         self._pub_pzt.publish(encode_joint_state(ns, (c.PZT_SENSOR,), effort=(s.sensor_voltage,)))
+        if self._pub_clock is not None:
+            self._pub_clock.publish(encode_clock(ns))
 
     # -- commands ----------------------------------------------------------------------
     def _read(self, msg: Any, source: str, name: str, limit: float) -> float | None:

@@ -77,6 +77,29 @@ def test_every_message_reads_back_with_an_independent_reader(
     assert "storage_identifier: mcap" in meta
 
 
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize("layout", ["processes", "grouped", "in_process"])
+def test_the_unstamped_flag_is_logged_at_the_sample_that_raised_it(
+        recorded: dict[str, RunResult], layout: str) -> None:
+    """/flexarm/rls/converged (a Bool, no stamp) is logged at the simulated time of the
+    estimates sample whose 'converged' entry first reads 1, although the plant sends
+    /clock after the sample's data. The latched 'false' comes first (at whatever sample
+    the late-joining recorder received it: 0 in separate processes, later in process)."""
+    times: dict[str, list[int]] = {}
+    first_converged = None
+    with AnyReader([Path(recorded[layout].bag)],
+                   default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        for conn, log_ns, raw in reader.messages():
+            times.setdefault(conn.topic, []).append(log_ns)
+            if conn.topic == c.ESTIMATES.name and first_converged is None:
+                m = reader.deserialize(raw, conn.msgtype)
+                if m.position[m.name.index(c.CONVERGED_ENTRY)] == 1.0:
+                    s = m.header.stamp
+                    first_converged = s.sec * 1_000_000_000 + s.nanosec
+    assert first_converged is not None and first_converged > 1_000_000_000
+    flags = times[c.CONVERGED.name]
+    assert len(flags) == 2 and flags[0] < flags[1] == first_converged
+
 @pytest.mark.timeout(60)
 def test_grouped_layout_runs_two_processes(recorded: dict[str, RunResult]) -> None:
     r = recorded["grouped"]

@@ -1,0 +1,61 @@
+"""The recorder node on its own: which time a message is logged at."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rosbags.highlevel import AnyReader
+from rosbags.typesys import Stores, get_typestore
+from rosgraph_msgs.msg import Clock
+from rosutil import executor_for, ros_context, spin_for
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Bool
+
+from flexarm_ros import contract as c
+from flexarm_ros.cdr import encode_bool, encode_clock, encode_joint_state
+from flexarm_ros.recorder_node import RecorderNode
+
+MS = 1_000_000
+
+
+@pytest.mark.timeout(60)
+def test_lockstep_logs_an_unstamped_message_at_the_latest_sample_time(
+        tmp_path: Path) -> None:
+    """In lockstep the plant sends /clock after the sample's data, so an unstamped Bool
+    that answers hub state t_k is logged at t_k even before /clock t_k arrives; the
+    shaper's reference, stamped a sample ahead, does not move that time, and neither
+    does an older /clock."""
+    bag = tmp_path / "bag"
+    with ros_context() as (ctx, _):
+        rec = RecorderNode(context=ctx, parameter_overrides=[
+            Parameter("bag_dir", value=str(bag)), Parameter("lockstep", value=True),
+            Parameter("drain_s", value=0.0)])
+        src = Node("source", context=ctx)
+        pubs = {t.name: src.create_publisher(m, t.name, c.qos_profile(t.qos))
+                for t, m in ((c.HUB_STATE, JointState), (c.REFERENCE, JointState),
+                             (c.CLOCK_TOPIC, Clock), (c.CONVERGED, Bool))}
+        ex = executor_for(ctx, rec, src)
+        assert spin_for(ex, lambda: all(p.get_subscription_count() > 0
+                                        for p in pubs.values()), 20)
+        sends = [(c.CLOCK_TOPIC.name, encode_clock(4 * MS)),
+                 (c.HUB_STATE.name, encode_joint_state(5 * MS, ("hub",), (0.1,))),
+                 (c.REFERENCE.name, encode_joint_state(6 * MS, ("hub",), (0.2,))),
+                 (c.CONVERGED.name, encode_bool(True)),
+                 (c.CLOCK_TOPIC.name, encode_clock(4 * MS)),
+                 (c.CONVERGED.name, encode_bool(False))]
+        for topic, data in sends:     # one at a time: the order of arrival is the test
+            before = rec.writer.message_count
+            pubs[topic].publish(data)
+            assert spin_for(ex, lambda n=before: rec.writer.message_count > n, 10), topic
+        rec.close()
+        src.destroy_node()
+        rec.destroy_node()
+    with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        logged: dict[str, list[int]] = {}
+        for conn, t, _ in reader.messages():
+            logged.setdefault(conn.topic, []).append(t)
+    assert logged == {c.CLOCK_TOPIC.name: [4 * MS, 4 * MS], c.HUB_STATE.name: [5 * MS],
+                      c.REFERENCE.name: [6 * MS], c.CONVERGED.name: [5 * MS, 5 * MS]}
