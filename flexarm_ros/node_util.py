@@ -33,6 +33,9 @@ def declare_config_file(node: Any) -> Path:
     return Path(value) if value else default_config()
 
 
+CHECK_S = 0.05
+"""How often :func:`spin_until` checks its condition and ``rclpy.ok`` [s]."""
+
 EXECUTOR_ENV = "FLEXARM_EXECUTOR"
 """Set to ``single`` to use rclpy's SingleThreadedExecutor (benchmarks compare)."""
 
@@ -56,18 +59,25 @@ def make_executor(context: Any = None) -> Any:
 
 
 def spin_until(executor: Any, done: Callable[[], bool], timeout_s: float | None = None,
-               context: Any = None) -> bool:
+               context: Any = None, future: Any = None) -> bool:
     """Spin ``executor`` until ``done()`` or ROS shuts down; return ``done()``.
 
-    ``spin_once`` with a short timeout keeps SIGINT and SIGTERM responsive.
+    Events are handled inside ``spin_until_future_complete`` (in C++ for the
+    EventsExecutor), and ``done()`` and ``rclpy.ok`` are checked every CHECK_S, not
+    after every event: a ``spin_once`` loop spent about 10 % of a busy process on
+    them (py-spy), and the two-process graph runs about 1.2x faster without it.
+    ``future`` (optional) ends the wait at once when it completes, e.g. the plant's
+    ``done``. The short period keeps SIGINT and SIGTERM responsive.
     """
     import rclpy
+    from rclpy.task import Future
 
+    wake = future if future is not None else Future()
     deadline = None if timeout_s is None else time.monotonic() + timeout_s
     while rclpy.ok(context=context) and not done():
         if deadline is not None and time.monotonic() > deadline:
             break
-        executor.spin_once(timeout_sec=0.05)
+        executor.spin_until_future_complete(wake, timeout_sec=CHECK_S)
     return done()
 
 

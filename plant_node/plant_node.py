@@ -333,7 +333,7 @@ def spin(node: PlantNode) -> int:
     executor = make_executor()
     executor.add_node(node)
     try:
-        spin_until(executor, lambda: node.finished)
+        spin_until(executor, lambda: node.finished, future=node.done)
         node.flush()
     finally:
         node.write_summary()
