@@ -12,7 +12,7 @@ from statistics import median
 from typing import Any
 
 from flexarm_ros import orchestrator
-from flexarm_ros.node_util import EXECUTOR_ENV
+from flexarm_ros.node_util import EXECUTOR_ENV, SPIN_ENV
 from flexarm_ros.orchestrator import RunRequest, RunResult, run
 from flexarm_ros.paths import default_config
 from flexarm_ros.scenarios import load_scenario
@@ -101,8 +101,32 @@ def recorder_writer(repeats: int = 3, duration: float = 30.0) -> list[str]:
             "process in one process only.", ""]
 
 
-def realtime(rates: tuple[float, ...] = (250.0, 500.0, 1000.0), duration: float = 30.0
-             ) -> list[str]:
+def spin_loop(repeats: int = 3, duration: float = 30.0) -> list[str]:
+    """How the node processes drive their executor, side by side (runs alternate)."""
+    rows = []
+    for label, grouped in (("two processes (grouped)", True), ("six processes", False)):
+        rtf: dict[str, list[float]] = {"once": [], "future": []}
+        for _ in range(repeats):
+            for loop in rtf:
+                os.environ[SPIN_ENV] = loop
+                try:
+                    rtf[loop].append(_run(duration, in_process=False,
+                                          grouped=grouped).realtime_factor)
+                finally:
+                    os.environ.pop(SPIN_ENV, None)
+        once, future = median(rtf["once"]), median(rtf["future"])
+        rows.append(f"| {label} | {once:.2f} | {future:.2f} | {future / once:.2f} |")
+    return [f"## How each node process spins (lockstep, 1 kHz, {duration:g} s)", "",
+            "| layout | RTF, `spin_once` per event | RTF, `spin_until_future_complete`, "
+            "checks every 50 ms | ratio |", "|---|---|---|---|", *rows, "",
+            f"Median of {repeats} runs each, alternating (`FLEXARM_SPIN=once` selects the "
+            "first). The nodes use the second (`flexarm_ros.node_util.spin_until`): the "
+            "events are handled in C++ and the Python checks run 20 times a second, not "
+            "after every message.", ""]
+
+
+def realtime(rates: tuple[float, ...] = (100.0, 200.0, 250.0, 500.0, 1000.0),
+             duration: float = 30.0) -> list[str]:
     """Deadline misses at several rates, separate processes, wall clock."""
     rows, held = [], []
     for label, grouped in (("six processes", False), ("two processes (grouped)", True)):

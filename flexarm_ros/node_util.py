@@ -38,6 +38,8 @@ CHECK_S = 0.05
 
 EXECUTOR_ENV = "FLEXARM_EXECUTOR"
 """Set to ``single`` to use rclpy's SingleThreadedExecutor (benchmarks compare)."""
+SPIN_ENV = "FLEXARM_SPIN"
+"""Set to ``once`` for a ``spin_once`` loop in :func:`spin_until` (benchmarks compare)."""
 
 
 def make_executor(context: Any = None) -> Any:
@@ -69,15 +71,21 @@ def spin_until(executor: Any, done: Callable[[], bool], timeout_s: float | None 
     ``future`` (optional) ends the wait at once when it completes, e.g. the plant's
     ``done``. The short period keeps SIGINT and SIGTERM responsive.
     """
+    import os
+
     import rclpy
     from rclpy.task import Future
 
     wake = future if future is not None else Future()
+    once = os.environ.get(SPIN_ENV) == "once"
     deadline = None if timeout_s is None else time.monotonic() + timeout_s
     while rclpy.ok(context=context) and not done():
         if deadline is not None and time.monotonic() > deadline:
             break
-        executor.spin_until_future_complete(wake, timeout_sec=CHECK_S)
+        if once:
+            executor.spin_once(timeout_sec=CHECK_S)
+        else:
+            executor.spin_until_future_complete(wake, timeout_sec=CHECK_S)
     return done()
 
 
