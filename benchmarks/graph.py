@@ -101,7 +101,7 @@ def recorder_writer(repeats: int = 3, duration: float = 30.0) -> list[str]:
             "process in one process only.", ""]
 
 
-def spin_loop(repeats: int = 3, duration: float = 30.0) -> list[str]:
+def spin_loop(repeats: int = 3, duration: float = 15.0) -> list[str]:
     """How the node processes drive their executor, side by side (runs alternate)."""
     rows = []
     for label, grouped in (("two processes (grouped)", True), ("six processes", False)):
@@ -125,7 +125,7 @@ def spin_loop(repeats: int = 3, duration: float = 30.0) -> list[str]:
             "after every message.", ""]
 
 
-def realtime(rates: tuple[float, ...] = (100.0, 200.0, 250.0, 500.0, 1000.0),
+def realtime(rates: tuple[float, ...] = (125.0, 200.0, 250.0, 500.0, 1000.0),
              duration: float = 30.0) -> list[str]:
     """Deadline misses at several rates, separate processes, wall clock."""
     rows, held = [], []

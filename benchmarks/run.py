@@ -100,7 +100,7 @@ def main(argv: list[str]) -> int:
         lines = steps[name]()
         out += [*lines[:2], f"Command: `python benchmarks/run.py {name}`", "", *lines[2:]]
         print(f"  {time.perf_counter() - t0:.0f} s", flush=True)
-    (HERE / "results.md").write_text("\n".join(out))
+        (HERE / "results.md").write_text("\n".join(out))  # a later failure keeps these
     print(f"wrote {HERE / 'results.md'}")
     return 0
 
