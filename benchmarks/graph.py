@@ -16,6 +16,7 @@ from flexarm_ros.node_util import EXECUTOR_ENV, SPIN_ENV
 from flexarm_ros.orchestrator import RunRequest, RunResult, run
 from flexarm_ros.paths import default_config
 from flexarm_ros.scenarios import load_scenario
+from plant_node.plant_node import CLOCK_FIRST_ENV
 
 SCENARIO = "zvd_p50_is_appf"   # every node runs: shaper, PD, RLS, PPF, recorder
 
@@ -101,28 +102,38 @@ def recorder_writer(repeats: int = 3, duration: float = 30.0) -> list[str]:
             "process in one process only.", ""]
 
 
-def spin_loop(repeats: int = 3, duration: float = 15.0) -> list[str]:
-    """How the node processes drive their executor, side by side (runs alternate)."""
+CHOICES = (("/clock before the sample's data (old) vs after it", CLOCK_FIRST_ENV, "1"),
+           ("`spin_once` per event (old) vs `spin_until_future_complete`, checks every "
+            "50 ms", SPIN_ENV, "once"))
+"""Each choice: what it is, and the environment variable and value that select the old
+way (the nodes read them; the default is the new way)."""
+
+
+def choices(repeats: int = 3, duration: float = 15.0) -> list[str]:
+    """What each hot-path choice is worth, old and new side by side (runs alternate)."""
     rows = []
-    for label, grouped in (("two processes (grouped)", True), ("six processes", False)):
-        rtf: dict[str, list[float]] = {"once": [], "future": []}
-        for _ in range(repeats):
-            for loop in rtf:
-                os.environ[SPIN_ENV] = loop
-                try:
-                    rtf[loop].append(_run(duration, in_process=False,
-                                          grouped=grouped).realtime_factor)
-                finally:
-                    os.environ.pop(SPIN_ENV, None)
-        once, future = median(rtf["once"]), median(rtf["future"])
-        rows.append(f"| {label} | {once:.2f} | {future:.2f} | {future / once:.2f} |")
-    return [f"## How each node process spins (lockstep, 1 kHz, {duration:g} s)", "",
-            "| layout | RTF, `spin_once` per event | RTF, `spin_until_future_complete`, "
-            "checks every 50 ms | ratio |", "|---|---|---|---|", *rows, "",
-            f"Median of {repeats} runs each, alternating (`FLEXARM_SPIN=once` selects the "
-            "first). The nodes use the second (`flexarm_ros.node_util.spin_until`): the "
-            "events are handled in C++ and the Python checks run 20 times a second, not "
-            "after every message.", ""]
+    for label, variable, old_value in CHOICES:
+        for layout, grouped in (("two processes", True), ("six processes", False)):
+            rtf: dict[bool, list[float]] = {True: [], False: []}
+            for _ in range(repeats):
+                for old in (True, False):
+                    if old:
+                        os.environ[variable] = old_value
+                    try:
+                        rtf[old].append(_run(duration, in_process=False,
+                                             grouped=grouped).realtime_factor)
+                    finally:
+                        os.environ.pop(variable, None)
+            was, now = median(rtf[True]), median(rtf[False])
+            rows.append(f"| {label} | {layout} | {was:.2f} | {now:.2f} | {now / was:.2f} |")
+    return [f"## What each choice is worth (lockstep, 1 kHz, {duration:g} s)", "",
+            "| choice (old vs new) | layout | RTF, old | RTF, new (used) | ratio |",
+            "|---|---|---|---|---|", *rows, "",
+            f"Median of {repeats} runs each, alternating; everything else as in the first "
+            "table. The plant sends /clock after the hub state and the sensor voltage, so the "
+            "controllers start while it goes out (`FLEXARM_CLOCK_FIRST=1`: the old order). "
+            "The nodes handle events in `spin_until_future_complete` and check their stop "
+            "condition 20 times a second (`FLEXARM_SPIN=once`: after every event).", ""]
 
 
 def realtime(rates: tuple[float, ...] = (125.0, 200.0, 250.0, 500.0, 1000.0),

@@ -66,8 +66,9 @@ def spin_until(executor: Any, done: Callable[[], bool], timeout_s: float | None 
 
     Events are handled inside ``spin_until_future_complete`` (in C++ for the
     EventsExecutor), and ``done()`` and ``rclpy.ok`` are checked every CHECK_S, not
-    after every event: a ``spin_once`` loop spent about 10 % of a busy process on
-    them (py-spy), and the two-process graph runs about 1.2x faster without it.
+    after every event: a ``spin_once`` loop spent about 7 % of a busy process on them
+    (py-spy). The gain in the graph is within this machine's noise (0.92-1.25x in
+    alternating runs, ``benchmarks/results.md``); ``SPIN_ENV`` selects the old loop.
     ``future`` (optional) ends the wait at once when it completes, e.g. the plant's
     ``done``. The short period keeps SIGINT and SIGTERM responsive.
     """

@@ -45,6 +45,8 @@ from flexarm_ros.ros_params import EXIT_FAILED, declare, run_node
 from flexarm_ros.schema import spec
 
 INPUTS = ("torque", "voltage")
+CLOCK_FIRST_ENV = "FLEXARM_CLOCK_FIRST"
+"""Set to 1 to publish /clock before a sample's data (benchmarks compare)."""
 PLAUSIBLE_FACTOR = 10.0
 """Commands beyond this many times the limit are corrupt (rejected), not saturated."""
 
@@ -120,6 +122,7 @@ class PlantNode(Node):
         self._pub_pzt = self.create_publisher(
             c.message_class(c.PZT_SENSOR_TOPIC.type_name), c.PZT_SENSOR_TOPIC.name, sensor_qos)
         self._pub_clock = None
+        self._clock_first = os.environ.get(CLOCK_FIRST_ENV) == "1"
         if p.mode == "lockstep":
             self._pub_clock = self.create_publisher(
                 c.message_class(c.CLOCK_TOPIC.type_name), c.CLOCK_TOPIC.name,
@@ -170,15 +173,17 @@ class PlantNode(Node):
         The data go first because the controllers answer them: a publish costs 20-50 us
         (Fast DDS delivers in the calling thread), and /clock, which only the recorder
         and ``use_sim_time`` nodes read, then goes out while the controllers already
-        work (about 1.2x the two-process rate, ``benchmarks/``)."""
+        work (``benchmarks/results.md`` compares; CLOCK_FIRST_ENV restores the old order)."""
         ns = self._stamp(self.plant.k)
+        if self._clock_first and self._pub_clock is not None:
+            self._pub_clock.publish(encode_clock(ns))
         s = self.plant.sample()
         tau = self._applied_torque if self.plant.k > 0 else 0.0
         self._pub_state.publish(encode_joint_state(
             ns, (c.HUB_JOINT, c.TIP_JOINT), (s.hub_angle, s.tip_deflection),
             (s.hub_rate, s.tip_rate), (tau, 0.0)))
         self._pub_pzt.publish(encode_joint_state(ns, (c.PZT_SENSOR,), effort=(s.sensor_voltage,)))
-        if self._pub_clock is not None:
+        if self._pub_clock is not None and not self._clock_first:
             self._pub_clock.publish(encode_clock(ns))
 
     # -- commands ----------------------------------------------------------------------
