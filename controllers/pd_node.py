@@ -17,6 +17,8 @@ from flexarm_ros.cdr import encode_joint_state
 from flexarm_ros.config import PdParams, load_config
 from flexarm_ros.messages import MessageError, entry
 from flexarm_ros.node_util import (
+    SYNC_DEFAULTS,
+    MatchGate,
     RejectionLog,
     SyncParams,
     declare_config_file,
@@ -34,7 +36,7 @@ class PdNode(Node):
         cfg = load_config(declare_config_file(self))
         self.gains = declare(self, PdParams, field_values(cfg.pd))
         pd_torque(self.gains, 0.0, 0.0, 0.0, 0.0)     # load the compiled eq. 48 now
-        self.sync = declare(self, SyncParams, {"lockstep": False})
+        self.sync = declare(self, SyncParams, SYNC_DEFAULTS)
         self.rejections = RejectionLog(self.get_logger())
         self._refs: dict[int, tuple[float, float]] = {}
         self._latest_ref: tuple[float, float] | None = None
@@ -44,6 +46,7 @@ class PdNode(Node):
                                 keep_all=self.sync.lockstep)
         js = c.message_class(c.HUB_STATE.type_name)
         self._pub = self.create_publisher(js, c.TORQUE_COMMAND.name, qos)
+        self._gate = MatchGate(self, self.sync.expect_subscribers, [self._pub])
         subscribe_joint_states(self, c.HUB_STATE.name, self._on_state, sub_qos,
                                self.rejections, "hub state")
         subscribe_joint_states(self, c.REFERENCE.name, self._on_reference, sub_qos,
@@ -86,6 +89,7 @@ class PdNode(Node):
 
     def _answer(self, ns: int, state: tuple[float, float], ref: tuple[float, float]) -> None:
         tau = pd_torque(self.gains, ref[0], ref[1], state[0], state[1])
+        self._gate.wait()
         self._pub.publish(encode_joint_state(ns, (c.HUB_JOINT,), effort=(tau,)))
         for old in [k for k in self._refs if k < ns]:   # references already used
             del self._refs[old]

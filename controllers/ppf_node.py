@@ -24,6 +24,8 @@ from flexarm_ros.config import PpfParams, load_config
 from flexarm_ros.messages import MessageError, entry, index_of, stamp_ns
 from flexarm_ros.modal import build_modes
 from flexarm_ros.node_util import (
+    SYNC_DEFAULTS,
+    MatchGate,
     RateParams,
     RejectionLog,
     SyncParams,
@@ -43,7 +45,7 @@ class PpfNode(Node):
         cfg = load_config(declare_config_file(self))
         self.params = declare(self, PpfParams, field_values(cfg.ppf))
         self.rate = declare(self, RateParams, {"rate_hz": cfg.plant.rate_hz}).rate_hz
-        self.sync = declare(self, SyncParams, {"lockstep": False})
+        self.sync = declare(self, SyncParams, SYNC_DEFAULTS)
         try:
             design = build_ppf(self.params, build_modes(cfg.model))
         except PpfStabilityError as exc:
@@ -62,6 +64,7 @@ class PpfNode(Node):
                                 keep_all=self.sync.lockstep)
         js = c.message_class(c.HUB_STATE.type_name)
         self._pub = self.create_publisher(js, c.ACTUATOR_COMMAND.name, qos)
+        self._gate = MatchGate(self, self.sync.expect_subscribers, [self._pub])
         subscribe_joint_states(self, c.PZT_SENSOR_TOPIC.name, self._on_sensor, sub_qos,
                                self.rejections, "sensor")
         subscribe_joint_states(self, c.ESTIMATES.name, self._on_estimates, sub_qos,
@@ -116,6 +119,7 @@ class PpfNode(Node):
             self.controller.activate(np.array(estimates[0]), y)
             self.get_logger().info(f"PPF on, filters at {list(estimates[0])} Hz")
         v_in = self.controller.step(y)
+        self._gate.wait()
         self._pub.publish(encode_joint_state(ns, (c.PZT_ACTUATOR,), effort=(v_in,)))
         for old in [k for k in self._estimates if k < ns]:
             del self._estimates[old]

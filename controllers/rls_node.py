@@ -19,6 +19,8 @@ from flexarm_ros.cdr import encode_bool, encode_joint_state
 from flexarm_ros.config import RlsParams, load_config
 from flexarm_ros.messages import MessageError, entry
 from flexarm_ros.node_util import (
+    SYNC_DEFAULTS,
+    MatchGate,
     RateParams,
     RejectionLog,
     SyncParams,
@@ -42,7 +44,7 @@ class RlsNode(Node):
         cfg = load_config(declare_config_file(self))
         self.params = declare(self, RlsParams, field_values(cfg.rls))
         self.rate = declare(self, RateParams, {"rate_hz": cfg.plant.rate_hz}).rate_hz
-        self.sync = declare(self, SyncParams, {"lockstep": False})
+        self.sync = declare(self, SyncParams, SYNC_DEFAULTS)
         self.estimator = RlsEstimator(self.params, 1.0 / self.rate)
         self.estimator.warm_up()
         self.names = estimate_names(self.params.modes)
@@ -56,6 +58,7 @@ class RlsNode(Node):
                                 keep_all=self.sync.lockstep)
         js = c.message_class(c.HUB_STATE.type_name)
         self._pub = self.create_publisher(js, c.ESTIMATES.name, qos)
+        self._gate = MatchGate(self, self.sync.expect_subscribers, [self._pub])
         bool_msg = c.message_class(c.CONVERGED.type_name)
         self._flag = self.create_publisher(bool_msg, c.CONVERGED.name,
                                            c.qos_profile(c.LATCHED))
@@ -100,6 +103,7 @@ class RlsNode(Node):
         rose = est.update(torque, voltage)
         flag = 1.0 if est.converged else 0.0
         n = self.params.modes
+        self._gate.wait()
         self._pub.publish(encode_joint_state(
             ns, self.names, (*est.frequencies_hz[:n], flag), (*est.damping_ratios[:n], 0.0)))
         if rose:

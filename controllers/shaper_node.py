@@ -22,6 +22,8 @@ from flexarm_ros.config import ReferenceParams, ShaperParams, load_config
 from flexarm_ros.messages import MessageError, entry, index_of, stamp_ns
 from flexarm_ros.modal import build_modes
 from flexarm_ros.node_util import (
+    SYNC_DEFAULTS,
+    MatchGate,
     RateParams,
     RejectionLog,
     SyncParams,
@@ -42,7 +44,7 @@ class ShaperNode(Node):
         self.shaper_params = declare(self, ShaperParams, field_values(cfg.shaper))
         self.ref_params = declare(self, ReferenceParams, field_values(cfg.reference))
         self.rate = declare(self, RateParams, {"rate_hz": cfg.plant.rate_hz}).rate_hz
-        self.sync = declare(self, SyncParams, {"lockstep": False})
+        self.sync = declare(self, SyncParams, SYNC_DEFAULTS)
         try:
             shaper = build_shaper(self.shaper_params, build_modes(cfg.model))
         except ValueError as exc:
@@ -58,6 +60,7 @@ class ShaperNode(Node):
                                 keep_all=self.sync.lockstep)
         js = c.message_class(c.HUB_STATE.type_name)
         self._pub = self.create_publisher(js, c.REFERENCE.name, qos)
+        self._gate = MatchGate(self, self.sync.expect_subscribers, [self._pub])
         subscribe_joint_states(self, c.HUB_STATE.name, self._on_state, sub_qos,
                                self.rejections, "hub state")
         self.create_subscription(c.message_class(c.SETPOINT.type_name), c.SETPOINT.name,
@@ -73,6 +76,7 @@ class ShaperNode(Node):
 
     def _publish(self, ns: int) -> None:
         theta_d, rate = self.reference.at(self._time(ns))
+        self._gate.wait()
         self._pub.publish(encode_joint_state(ns, (c.HUB_JOINT,), (theta_d,), (rate,)))
 
     def _on_state(self, msg: Any) -> None:

@@ -95,7 +95,21 @@ def compose(config_file: Path, bag_dir: Path, adaptive: bool, duration_s: float,
                   ("ppf_node", {**control, "lockstep": lockstep})]
     specs.append(("recorder_node", {"bag_dir": str(bag_dir), "lockstep": lockstep,
                                     "writer_process": in_process}))
+    if lockstep:
+        names = [name for name, _ in specs]
+        specs = [(name, {**params, "expect_subscribers": expected_subscribers(name, names)})
+                 if name != "recorder_node" else (name, params) for name, params in specs]
     return [node_spec(name, params) for name, params in specs]
+
+
+def expected_subscribers(name: str, names: list[str]) -> str:
+    """``expect_subscribers`` of node ``name`` in a lockstep run of ``names``:
+    'TOPIC=N,...' for each per-sample topic it publishes (the plant also /clock),
+    N = the nodes of the run that subscribe to it (latched topics need no wait)."""
+    pubs = NODE_TOPICS[name][0] + ((c.CLOCK_TOPIC.name,) if name == "plant_node" else ())
+    counts = {t: sum(t in NODE_TOPICS[other][1] for other in names) for t in pubs
+              if c.BY_NAME[t].qos != c.LATCHED}
+    return ",".join(f"{t}={n}" for t, n in counts.items())
 
 
 def node_spec(name: str, params: Mapping[str, Any]) -> NodeSpec:

@@ -115,9 +115,12 @@ def run_processes(p: Plan, request: RunRequest, domain_id: int,
     rclpy.init(context=ctx, domain_id=domain_id)
     monitor = Node("flexarm_orchestrator", context=ctx)
     clock = [0.0]
-    if progress is not None:
-        # one more delivery per sample, to another process: only for a progress display
-        # (a failure's simulated time comes from the bag afterwards)
+
+    def follow_clock() -> None:
+        """Show progress from /clock: one more delivery per sample, to another process,
+        only for a display (a failure's simulated time comes from the bag afterwards).
+        Subscribed after the start, so that it neither counts as the recorder in
+        discovery nor as one of the subscribers the plant waits for."""
         from rclpy.qos import QoSProfile, ReliabilityPolicy
 
         from flexarm_ros.cdr import decode_clock
@@ -162,6 +165,8 @@ def run_processes(p: Plan, request: RunRequest, domain_id: int,
             summary: dict[str, Any] = {"mode": "realtime", "wall_s": wall}
         else:
             call_service(monitor, spin_once, "/plant_node/start")
+            if progress is not None:
+                follow_clock()
             start = time.monotonic()
             plant = procs["plant_node"]
             while plant.poll() is None:

@@ -34,6 +34,7 @@ from flexarm_ros.cdr import encode_clock, encode_joint_state
 from flexarm_ros.config import load_model_config
 from flexarm_ros.messages import MessageError, entry, index_of, stamp_ns
 from flexarm_ros.node_util import (
+    MatchGate,
     RejectionLog,
     declare_config_file,
     make_executor,
@@ -70,6 +71,9 @@ class PlantNodeParams:
     summary_file: str = spec("1", "write a JSON summary of the run here at the end ('': no)")
     autostart: bool = spec("1", "start by itself (lockstep: once the awaited inputs have "
                            "publishers); else wait for the ~/start service")
+    expect_subscribers: str = spec(
+        "1", "lockstep: before the first sample, wait until each topic listed as "
+        "'TOPIC=N,...' has matched N subscribers ('': do not wait)")
 
 
 class PlantNode(Node):
@@ -83,7 +87,8 @@ class PlantNode(Node):
                     "modes": base.plant.modes, "duration_s": 0.0,
                     "command_timeout_s": base.plant.command_timeout_s,
                     "watchdog_samples": base.plant.watchdog_samples,
-                    "inputs": INPUTS, "summary_file": "", "autostart": True}
+                    "inputs": INPUTS, "summary_file": "", "autostart": True,
+                    "expect_subscribers": ""}
         self.params = p = declare(self, PlantNodeParams, defaults)
         cfg = dataclasses.replace(base, plant=dataclasses.replace(
             base.plant, rate_hz=p.rate_hz, modes=p.modes))
@@ -127,6 +132,9 @@ class PlantNode(Node):
             self._pub_clock = self.create_publisher(
                 c.message_class(c.CLOCK_TOPIC.type_name), c.CLOCK_TOPIC.name,
                 c.qos_profile(c.CLOCK))
+        self._gate = MatchGate(
+            self, p.expect_subscribers if p.mode == "lockstep" else "",
+            [pub for pub in (self._pub_state, self._pub_pzt, self._pub_clock) if pub])
         subscribe_joint_states(self, c.TORQUE_COMMAND.name, self._on_torque, command_qos,
                                self.rejections, "torque")
         subscribe_joint_states(self, c.ACTUATOR_COMMAND.name, self._on_voltage, command_qos,
@@ -152,6 +160,7 @@ class PlantNode(Node):
         if self.started:
             return
         self.started = True
+        self._gate.wait()
         self._t0_ns = (self.get_clock().now().nanoseconds if self.params.mode == "realtime"
                        else 0)
         self._last_step_wall = self._started_wall = time.monotonic()

@@ -124,7 +124,9 @@ def test_ros2_run_finds_and_starts_plant_node() -> None:
     ("mode:=turbo", "parameter mode = 'turbo' is not allowed; allowed: one of 'lockstep'"),
     ("rate_hz:=fast", "parameter rate_hz"),
     ("rate_hz:=50.0", "too low for the second flexible mode"),
-], ids=["negative-rate", "bad-mode", "wrong-type", "rate-too-low"])
+    ("expect_subscribers:=/clock", "parameter expect_subscribers: '/clock' is not TOPIC=N; "
+     "allowed: N >= 0 subscribers of /flexarm/hub/state, /flexarm/pzt/sensor, /clock"),
+], ids=["negative-rate", "bad-mode", "wrong-type", "rate-too-low", "bad-expected"])
 def test_bad_parameter_is_one_line_and_exit_2(arg: str, message: str) -> None:
     result = _ros2_run("flexarm_ros", "plant_node", "-p", arg)
     assert result.returncode == 2

@@ -1,0 +1,155 @@
+"""Lockstep nodes hold their first publication until the run's subscribers have matched.
+
+Fast DDS sometimes drops the first samples on the way to a reader that matches after
+they went out (eProsima/Fast-DDS#3822), so a lockstep node must not rely on that path.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from pathlib import Path
+
+import pytest
+import rclpy
+from rclpy.context import Context
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rosutil import executor_for, ros_context, spin_for
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Int32
+
+from flexarm_ros import contract as c
+from flexarm_ros.graph import compose, expected_subscribers
+from flexarm_ros.node_util import MatchGate, parse_expected
+from flexarm_ros.schema import ConfigError
+from plant_node.plant_node import PlantNode
+
+ADAPTIVE = ["plant_node", "shaper_node", "pd_node", "rls_node", "ppf_node", "recorder_node"]
+
+
+def test_the_expected_counts_are_the_contracts_subscribers() -> None:
+    # Counted by hand from the README's contract: the hub state goes to the shaper,
+    # the PD, the RLS and the recorder; the sensor voltage to the RLS, the PPF and the
+    # recorder; /clock to the recorder; each command to the plant and the recorder.
+    assert expected_subscribers("plant_node", ADAPTIVE) == (
+        "/flexarm/hub/state=4,/flexarm/pzt/sensor=3,/clock=1")
+    assert expected_subscribers("pd_node", ADAPTIVE) == "/flexarm/hub/torque_command=2"
+    assert expected_subscribers("rls_node", ADAPTIVE) == "/flexarm/rls/estimates=2"
+    pd_only = ["plant_node", "shaper_node", "pd_node", "recorder_node"]
+    assert expected_subscribers("plant_node", pd_only) == (
+        "/flexarm/hub/state=3,/flexarm/pzt/sensor=1,/clock=1")
+
+
+def test_only_lockstep_runs_wait_and_the_recorder_never_does(tmp_path: Path) -> None:
+    def params(realtime: bool) -> dict[str, object]:
+        nodes = compose(tmp_path / "c.yaml", tmp_path, True, 1.0, 1000.0, realtime,
+                        tmp_path / "s.json")
+        return {n.name: n.params.get("expect_subscribers") for n in nodes}
+
+    lockstep = params(False)
+    assert lockstep["ppf_node"] == "/flexarm/pzt/actuator_command=2"
+    assert lockstep["recorder_node"] is None
+    assert set(params(True).values()) == {None}
+
+
+@pytest.mark.parametrize("text, bad", [
+    ("/clock", "'/clock'"), ("/clock=x", "'/clock=x'"), ("/other=1", "'/other=1'"),
+    ("/clock=-1", "'/clock=-1'")])
+def test_a_bad_entry_is_named_with_what_is_allowed(text: str, bad: str) -> None:
+    with pytest.raises(ConfigError) as err:
+        parse_expected(text, ["/clock", "/flexarm/hub/state"])
+    msg = str(err.value)
+    assert "\n" not in msg
+    assert f"parameter expect_subscribers: {bad} is not TOPIC=N" in msg
+    assert "/clock, /flexarm/hub/state" in msg
+
+
+def test_entries_parse_and_blank_means_no_wait() -> None:
+    assert parse_expected("/a=2, /b=0,", ["/a", "/b"]) == {"/a": 2, "/b": 0}
+    assert parse_expected("", ["/a"]) == {}
+
+
+def _late_subscriber(domain_id: int, topic: str, msg_type: type, delay_s: float,
+                     got: list, stop: threading.Event) -> None:
+    """In its own participant, subscribe after ``delay_s`` and collect what arrives."""
+    time.sleep(delay_s)
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain_id)
+    node = Node("late_reader", context=ctx)
+    node.create_subscription(msg_type, topic, got.append,
+                             c.qos_profile(c.SENSOR, durable=True, keep_all=True))
+    ex = executor_for(ctx, node)
+    while not stop.is_set():
+        ex.spin_once(timeout_sec=0.02)
+    node.destroy_node()
+    ctx.try_shutdown()
+
+
+@pytest.mark.timeout(60)
+def test_the_gate_waits_for_a_subscriber_in_another_participant() -> None:
+    got: list = []
+    stop = threading.Event()
+    with ros_context() as (ctx, domain):
+        node = Node("writer", context=ctx)
+        pub = node.create_publisher(Int32, "/gate_test", c.qos_profile(c.SENSOR))
+        gate = MatchGate(node, "/gate_test=1", [pub], timeout_s=20.0)
+        reader = threading.Thread(target=_late_subscriber,
+                                  args=(domain, "/gate_test", Int32, 0.5, got, stop))
+        reader.start()
+        try:
+            t0 = time.monotonic()
+            gate.wait()
+            waited = time.monotonic() - t0
+            assert pub.get_subscription_count() == 1
+            assert 0.4 < waited < 15.0
+            t1 = time.monotonic()
+            gate.wait()                       # once open, it stays open
+            assert time.monotonic() - t1 < 0.05
+            pub.publish(Int32(data=7))
+            deadline = time.monotonic() + 10.0
+            while not got and time.monotonic() < deadline:
+                time.sleep(0.01)
+            assert [m.data for m in got] == [7]
+        finally:
+            stop.set()
+            reader.join(timeout=10)
+            node.destroy_node()
+
+
+@pytest.mark.timeout(60)
+def test_the_gate_warns_and_goes_on_when_nobody_comes(capfd: pytest.CaptureFixture) -> None:
+    with ros_context() as (ctx, _):
+        node = Node("lonely_writer", context=ctx)
+        pub = node.create_publisher(Int32, "/nobody_listens", c.qos_profile(c.SENSOR))
+        gate = MatchGate(node, "/nobody_listens=2", [pub], timeout_s=0.3)
+        t0 = time.monotonic()
+        gate.wait()
+        assert 0.3 <= time.monotonic() - t0 < 5.0
+        node.destroy_node()
+    err = capfd.readouterr().err
+    assert "publishing without all subscribers: /nobody_listens matched 0 of 2" in err
+
+
+@pytest.mark.timeout(60)
+def test_the_lockstep_plant_sends_its_first_sample_only_once_matched() -> None:
+    got: list = []
+    stop = threading.Event()
+    with ros_context() as (ctx, domain):
+        plant = PlantNode(context=ctx, parameter_overrides=[
+            Parameter("inputs", value=["torque"]), Parameter("autostart", value=False),
+            Parameter("expect_subscribers", value="/clock=1")])
+        reader = threading.Thread(target=_late_subscriber,
+                                  args=(domain, c.CLOCK_TOPIC.name, Clock, 0.5, got, stop))
+        reader.start()
+        try:
+            t0 = time.monotonic()
+            plant.start()
+            assert time.monotonic() - t0 > 0.4
+            ex = executor_for(ctx, plant)
+            assert spin_for(ex, lambda: bool(got), 10.0)
+            assert got[0].clock.sec == 0 and got[0].clock.nanosec == 0
+        finally:
+            stop.set()
+            reader.join(timeout=10)
+            plant.destroy_node()
