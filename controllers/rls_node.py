@@ -2,7 +2,8 @@
 
 Pairs the hub state (whose effort is the torque applied over the interval that
 ends at the sample) with the PZT sensor voltage of the same stamp, updates the
-estimator, and publishes the frequency estimates every sample. When the
+estimator in stamp order (:mod:`controllers.pairing`), and publishes the frequency
+estimates every sample. When the
 eq. 80 test passes, adaptation stops, the estimates freeze, and the latched
 ``converged`` flag turns true, so a late joiner sees it.
 """
@@ -13,6 +14,7 @@ from typing import Any
 
 from rclpy.node import Node
 
+from controllers.pairing import InOrderPairs
 from controllers.rls import RlsEstimator
 from flexarm_ros import contract as c
 from flexarm_ros.cdr import encode_bool, encode_joint_state
@@ -51,8 +53,8 @@ class RlsNode(Node):
         self._torque_limit = cfg.plant.torque_limit_nm
         self._sensor_limit = cfg.plant.sensor_limit_v
         self.rejections = RejectionLog(self.get_logger())
-        self._torque: dict[int, float] = {}
-        self._voltage: dict[int, float] = {}
+        self._pairs = InOrderPairs()
+        self._lost_logged = 0
         qos = c.qos_profile(c.SENSOR)
         sub_qos = c.qos_profile(c.SENSOR, durable=self.sync.lockstep,
                                 keep_all=self.sync.lockstep)
@@ -77,9 +79,7 @@ class RlsNode(Node):
         except MessageError as exc:
             self.rejections.reject("hub state", str(exc))
             return
-        ns = msg.ns
-        self._torque[ns] = torque
-        self._pair(ns)
+        self._feed(self._pairs.add(0, msg.ns, torque))
 
     def _on_sensor(self, msg: Any) -> None:
         try:
@@ -87,18 +87,19 @@ class RlsNode(Node):
         except MessageError as exc:
             self.rejections.reject("sensor", str(exc))
             return
-        ns = msg.ns
-        self._voltage[ns] = voltage
-        self._pair(ns)
+        self._feed(self._pairs.add(1, msg.ns, voltage))
 
-    def _pair(self, ns: int) -> None:
-        if ns not in self._torque or ns not in self._voltage:
-            return
-        torque, voltage = self._torque.pop(ns), self._voltage.pop(ns)
-        for old in [k for k in self._torque if k < ns]:
-            del self._torque[old]
-        for old in [k for k in self._voltage if k < ns]:
-            del self._voltage[old]
+    def _feed(self, pairs: list[tuple[int, float, float]]) -> None:
+        lost = self._pairs.lost
+        if lost and (self._lost_logged == 0 or lost >= self._lost_logged + 100):
+            self.get_logger().warning(
+                f"{lost} samples without both the hub state and the sensor voltage: "
+                "skipped, and the estimates may be biased")
+            self._lost_logged = lost
+        for ns, torque, voltage in pairs:
+            self._update(ns, torque, voltage)
+
+    def _update(self, ns: int, torque: float, voltage: float) -> None:
         est = self.estimator
         rose = est.update(torque, voltage)
         flag = 1.0 if est.converged else 0.0

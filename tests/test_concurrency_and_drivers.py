@@ -102,7 +102,7 @@ DRIVER = textwrap.dedent('''
             self.x = np.zeros(6)
             self.u = [0.0, 0.0]
             self.applied = 0.0
-            qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+            qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)  # the contract
             self.state = self.create_publisher(JointState, "/flexarm/hub/state", qos)
             self.sensor = self.create_publisher(JointState, "/flexarm/pzt/sensor", qos)
             self.create_subscription(JointState, "/flexarm/hub/torque_command",

@@ -15,8 +15,8 @@ import rclpy
 from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rosutil import executor_for, ros_context, spin_for
 from rosgraph_msgs.msg import Clock
+from rosutil import executor_for, ros_context, spin_for
 from std_msgs.msg import Int32
 
 from flexarm_ros import contract as c

@@ -1,0 +1,68 @@
+"""Pair two sample streams by stamp and hand the pairs on in stamp order (ROS-free).
+
+The RLS estimator (eqs. 64-80) runs its regressor filters one sample per update, so
+it must see every sample once, in order: one sample missed before convergence moved
+the second estimate from 12.000 Hz to 10.80 Hz when a recorded run was replayed
+through the estimator without it. Over DDS the two topics arrive independently, and a
+retransmitted message can come after newer samples of the other topic. A complete
+pair therefore waits while an older sample is still incomplete, for up to ``window``
+newer complete pairs; only then is the older sample given up, and counted. A sample of
+which neither message has come yet is unknown here: when it comes after newer pairs
+went on, it is counted as late and ignored.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+REORDER_WINDOW = 20
+"""Complete pairs that may wait for an older, incomplete sample (20 ms at 1 kHz)."""
+MAX_PENDING = 1000
+"""Samples kept of one side while the other is silent (then the oldest is given up)."""
+
+
+@dataclass
+class InOrderPairs:
+    """Two streams (``side`` 0 and 1) keyed by stamp [ns] -> pairs in stamp order."""
+
+    window: int = REORDER_WINDOW
+    lost: int = 0
+    """Samples given up because one side never came within the window."""
+    late: int = 0
+    """Messages older than a pair already handed on (ignored)."""
+    _pending: tuple[dict[int, float], dict[int, float]] = field(
+        default_factory=lambda: ({}, {}))
+    _last: int | None = None
+
+    def add(self, side: int, ns: int, value: float) -> list[tuple[int, float, float]]:
+        """Add one message; return the pairs ``(ns, value_0, value_1)`` now due."""
+        if self._last is not None and ns <= self._last:
+            self.late += 1
+            return []
+        self._pending[side][ns] = value
+        return self._release()
+
+    def _release(self) -> list[tuple[int, float, float]]:
+        a, b = self._pending
+        out: list[tuple[int, float, float]] = []
+        while a or b:
+            head = min(min(a, default=_NEVER), min(b, default=_NEVER))
+            if head in a and head in b:
+                out.append((head, a.pop(head), b.pop(head)))
+                self._last = head
+                continue
+            newer_complete = sum(1 for ns in a if ns in b)
+            started = self._last is not None
+            if started and newer_complete < self.window and max(len(a), len(b)) <= MAX_PENDING:
+                break
+            if not started and newer_complete == 0 and max(len(a), len(b)) <= MAX_PENDING:
+                break
+            a.pop(head, None)        # one side of this sample never came
+            b.pop(head, None)
+            if started:              # before the first pair nothing is missed: the
+                self.lost += 1       # other topic had not matched yet
+                self._last = head
+        return out
+
+
+_NEVER = 1 << 126
