@@ -37,31 +37,40 @@ def _run(duration: float, *, in_process: bool, realtime: bool = False,
     return r
 
 
-def lockstep(repeats: int = 3, duration: float = 30.0) -> list[str]:
-    """RTF and per-step latency of a full 30 s scenario, in process and in processes."""
+def lockstep(repeats: int = 5, duration: float = 30.0) -> list[str]:
+    """RTF and per-step latency of a full 30 s scenario, in process and in processes.
+
+    The three EventsExecutor layouts take turns (one run of each per round), so that a
+    busy minute on this shared machine falls on all of them alike."""
+    layouts = (("one process, EventsExecutor", True, False),
+               ("two processes (plant; controllers + recorder), EventsExecutor", False, True),
+               ("six processes (one per node), EventsExecutor", False, False))
+    results: dict[str, list[RunResult]] = {label: [] for label, _, _ in layouts}
+    for _ in range(repeats):
+        for label, in_process, grouped in layouts:
+            results[label].append(_run(duration, in_process=in_process, grouped=grouped))
+    single = "one process, SingleThreadedExecutor"
+    results[single] = [_run(5.0, in_process=True, executor="single")]
     rows = []
-    for label, in_process, grouped, executor in (
-            ("one process, EventsExecutor", True, False, "events"),
-            ("two processes (plant; controllers + recorder), EventsExecutor", False, True,
-             "events"),
-            ("six processes (one per node), EventsExecutor", False, False, "events"),
-            ("one process, SingleThreadedExecutor", True, False, "single")):
-        results = [_run(duration if executor == "events" else 5.0, in_process=in_process,
-                        grouped=grouped, executor=executor)
-                   for _ in range(repeats if executor == "events" else 1)]
-        rtf = median(r.realtime_factor for r in results)
-        step = results[len(results) // 2].step_us
-        msgs = sum(results[0].message_counts.values()) / results[0].steps
-        rows.append(f"| {label} | {results[0].sim_time_s:.0f} | {rtf:.2f} | "
+    for label, runs in results.items():
+        ranked = sorted(runs, key=lambda r: r.realtime_factor)
+        mid = ranked[len(ranked) // 2]
+        rtf = median(r.realtime_factor for r in runs)
+        spread = (f"{ranked[0].realtime_factor:.2f}-{ranked[-1].realtime_factor:.2f}"
+                  if len(runs) > 1 else "-")
+        step = mid.step_us
+        msgs = sum(runs[0].message_counts.values()) / runs[0].steps
+        rows.append(f"| {label} | {runs[0].sim_time_s:.0f} | {rtf:.2f} | {spread} | "
                     f"{rtf * 1000:.0f} | {step.get('median', 0):.0f} | "
                     f"{step.get('p99', 0):.0f} | {msgs:.1f} |")
     return ["## Graph in lockstep (1 kHz, scenario zvd_p50_is_appf: all six nodes)", "",
-            "| layout and executor | simulated [s] | real-time factor (median) | steps/s "
-            "| step median [us] | step p99 [us] | messages recorded per step |",
-            "|---|---|---|---|---|---|---|", *rows, "",
+            "| layout and executor | simulated [s] | real-time factor (median) | range "
+            "| steps/s | step median [us] | step p99 [us] | messages recorded per step |",
+            "|---|---|---|---|---|---|---|---|", *rows, "",
             f"Real-time factor: simulated time over the plant's wall time from start to the "
-            f"last step; median of {repeats} runs (one 5 s run for the SingleThreadedExecutor). "
-            "A step is the wall time from one sample going out to the next. Two processes is "
+            f"last step; median and range of {repeats} runs, the layouts taking turns (one "
+            "5 s run for the SingleThreadedExecutor). A step is the wall time from one "
+            "sample going out to the next (of the median run). Two processes is "
             "`flexarm run --grouped`: the plant (or a driver) alone, the controllers and the "
             "recorder in `flexarm_ros.container`.", ""]
 
