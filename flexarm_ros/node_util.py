@@ -52,8 +52,8 @@ class MatchGate:
     first samples on that path (eProsima/Fast-DDS#3822): separate-process runs
     recorded bags that lacked the first 7-55 ms of some topics in about one run in
     six. Discovery is per pair of processes, so the orchestrator seeing every
-    endpoint does not mean that this node's writers have matched them. Waiting
-    here, once, costs a few milliseconds at the start of a run.
+    endpoint does not mean that this node's writers have matched them. The wait
+    happens once, before the node's first publication.
     """
 
     def __init__(self, node: Any, expected: str, publishers: Sequence[Any],
@@ -69,7 +69,7 @@ class MatchGate:
 
     def wait(self) -> None:
         """Return once every listed publisher has matched its subscribers (at once
-        after the first call). After MATCH_TIMEOUT_S it warns and goes on."""
+        after the first call). After ``timeout_s`` it warns and goes on."""
         if not self._pending:
             return
         start = time.monotonic()
