@@ -2,7 +2,8 @@
 
 Each figure is measured here, now; comparisons are ratios of runs made side by
 side in this one process. Pass section names to run only some of them:
-``python benchmarks/run.py commands core graph realtime scaling recorder profile sweep``.
+``python benchmarks/run.py commands core graph realtime scaling recorder profile sweep
+replay``.
 """
 
 from __future__ import annotations
@@ -22,11 +23,13 @@ import core_loop  # noqa: E402
 import graph  # noqa: E402
 import numpy  # noqa: E402
 import recorder  # noqa: E402
+import replay  # noqa: E402
 import scaling  # noqa: E402
 import scipy  # noqa: E402
 import sweep  # noqa: E402
 
-SECTIONS = ("commands", "core", "graph", "realtime", "scaling", "recorder", "profile", "sweep")
+SECTIONS = ("commands", "core", "graph", "realtime", "scaling", "recorder", "profile", "sweep",
+            "replay")
 
 
 def machine() -> list[str]:
@@ -98,6 +101,7 @@ def main(argv: list[str]) -> int:
         "recorder": lambda: recorder.sustained() + _bag_size(),
         "profile": lambda: profile(),
         "sweep": lambda: sweep.throughput(),
+        "replay": lambda: replay.fast_replay(),
     }
     for name in chosen:
         t0 = time.perf_counter()

@@ -1,4 +1,5 @@
-"""The node graph: orchestrator, recorder, equivalence with the ROS-free loop, replay."""
+"""The node graph: orchestrator, recorder, equivalence with the ROS-free loop (replay:
+test_replay.py)."""
 
 from __future__ import annotations
 
@@ -155,60 +156,6 @@ def test_graph_equals_the_ros_free_loop_step_for_step(recorded: dict[str, RunRes
     act = data.series[c.ACTUATOR_COMMAND.name].get("pzt_actuator/effort")
     np.testing.assert_allclose(act, ref.actuator_voltage, rtol=0, atol=1e-9)
     assert recorded[layout].flag_time_s == pytest.approx(ref.flag_time_s)
-
-
-@pytest.mark.timeout(300)
-def test_replay_into_a_fresh_estimator_recovers_the_estimates(
-        recorded: dict[str, RunResult]) -> None:
-    """The user's analysis path: rls_node on its own, fed by `flexarm replay --fast`."""
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.node import Node
-    from rosutil import executor_for, spin_for
-
-    from flexarm_ros.ros.inputs import subscribe_joint_states
-
-    bag = Path(recorded["in_process"].bag)
-    recorded_est = read_run(bag).series[c.ESTIMATES.name]
-    with allocate_domain() as lease:
-        rls = subprocess.Popen([sys.executable, "-m", "controllers.rls_node", "--ros-args",
-                                "-p", "lockstep:=true"],
-                               env=child_env(lease.domain_id), stdout=subprocess.DEVNULL,
-                               stderr=subprocess.DEVNULL)
-        ctx = Context()
-        rclpy.init(context=ctx, domain_id=lease.domain_id)
-        try:
-            listener = Node("listener", context=ctx)
-            got: dict[int, tuple[float, ...]] = {}
-
-            class _Log:
-                def reject(self, *_: object) -> None:
-                    raise AssertionError("a malformed estimate")
-
-            subscribe_joint_states(listener, c.ESTIMATES.name,
-                                   lambda m: got.__setitem__(m.ns, m.position),
-                                   c.qos_profile(c.SENSOR, durable=False), _Log(), "est")
-            ex = executor_for(ctx, listener)
-            assert spin_for(ex, lambda: listener.count_publishers(c.ESTIMATES.name) > 0, 30)
-            player = subprocess.Popen(
-                [sys.executable, "-m", "flexarm_ros", "replay", str(bag), "--fast",
-                 "--topics", c.HUB_STATE.name, c.PZT_SENSOR_TOPIC.name],
-                env=child_env(lease.domain_id), stdout=subprocess.PIPE,
-                stderr=subprocess.PIPE, text=True)
-            n = recorded_est.t.size
-            assert spin_for(ex, lambda: len(got) >= n, 120), f"{len(got)} of {n} estimates"
-            _, err = player.communicate(timeout=60)
-            assert player.returncode == 0, err
-            listener.destroy_node()
-        finally:
-            rls.terminate()
-            rls.wait(timeout=20)
-            ctx.try_shutdown()
-    stamps = sorted(got)
-    values = np.array([got[s] for s in stamps])
-    np.testing.assert_allclose(values[:, 0], recorded_est.get("mode_1/position"), atol=1e-12)
-    np.testing.assert_allclose(values[:, 1], recorded_est.get("mode_2/position"), atol=1e-12)
-    np.testing.assert_array_equal(values[:, 2], recorded_est.get("converged/position"))
 
 
 def _flexarm(*args: str, timeout: float = 300) -> subprocess.CompletedProcess[str]:

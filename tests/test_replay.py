@@ -1,0 +1,171 @@
+"""`flexarm replay`: a recorded run fed back into fresh nodes reproduces what they did.
+
+The truths are the bag's own recorded estimates and stamps (written by the run's
+rls_node and plant), read with the project's reader, against what a fresh node sends
+back when it is fed the replay.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rclpy
+from rclpy.context import Context
+from rclpy.node import Node
+from rosutil import executor_for, ros_context, spin_for
+
+from flexarm_ros.bag.reader import read_run
+from flexarm_ros.model.paths import default_config
+from flexarm_ros.ros import contract as c
+from flexarm_ros.ros.cdr import decode_clock
+from flexarm_ros.ros.inputs import subscribe_joint_states
+from flexarm_ros.runs.orchestrator import RunRequest, child_env, run
+from flexarm_ros.runs.scenarios import load_scenario
+
+SECONDS = 2.0       # zv_p50_is_appf: the flag rises at ~1.17 s
+
+
+@pytest.fixture(scope="module")
+def bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    r = run(RunRequest(load_scenario("zv_p50_is_appf"), default_config(),
+                       tmp_path_factory.mktemp("bags"), duration_s=SECONDS, in_process=True))
+    assert r.status == 0, r.reason
+    return Path(r.bag)
+
+
+class _Log:
+    def reject(self, *_: object) -> None:
+        raise AssertionError("a malformed message")
+
+
+@pytest.fixture
+def ros() -> Iterator[tuple[Context, int]]:
+    with ros_context() as pair:
+        yield pair
+
+
+def _replay(domain: int, bag: Path, *args: str) -> subprocess.Popen[str]:
+    return subprocess.Popen([sys.executable, "-m", "flexarm_ros", "replay", str(bag), *args],
+                            env=child_env(domain), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+
+
+@pytest.mark.timeout(300)
+@pytest.mark.parametrize("timing", [["--fast"], ["--rate", "1"]], ids=["fast", "timed"])
+def test_a_fresh_estimator_reproduces_the_recorded_estimates_and_flag(
+        bag: Path, ros: tuple[Context, int], timing: list[str]) -> None:
+    """The README's analysis path: rls_node on its own (lockstep:=true: keep every sample),
+    fed the hub state and sensor voltage by `flexarm replay`."""
+    ctx, domain = ros
+    recorded = read_run(bag).series[c.ESTIMATES.name]
+    rls = subprocess.Popen([sys.executable, "-m", "flexarm_ros.runs.launch",
+                            "controllers.rls_node", "--ros-args", "-p", "lockstep:=true"],
+                           env=child_env(domain), stdout=subprocess.DEVNULL,
+                           stderr=subprocess.DEVNULL)
+    try:
+        listener = Node("listener", context=ctx)
+        got: dict[int, tuple[float, ...]] = {}
+        subscribe_joint_states(listener, c.ESTIMATES.name,
+                               lambda m: got.__setitem__(m.ns, m.position),
+                               c.qos_profile(c.SENSOR, keep_all=True), _Log(), "est")
+        ex = executor_for(ctx, listener)
+        assert spin_for(ex, lambda: listener.count_publishers(c.ESTIMATES.name) > 0, 60)
+        player = _replay(domain, bag, *timing, "--topics", c.HUB_STATE.name,
+                         c.PZT_SENSOR_TOPIC.name)
+        n = recorded.t.size
+        assert spin_for(ex, lambda: len(got) >= n, 150), f"{len(got)} of {n} estimates"
+        out, err = player.communicate(timeout=60)
+        assert player.returncode == 0, err
+        assert "warning" not in err, err
+        assert f"replayed {2 * n} messages" in out
+        listener.destroy_node()
+    finally:
+        rls.terminate()
+        rls.wait(timeout=20)
+    stamps = sorted(got)
+    assert stamps == [round(t * 1e9) for t in recorded.t]
+    values = np.array([got[s] for s in stamps])
+    np.testing.assert_allclose(values[:, 0], recorded.get("mode_1/position"), atol=1e-12)
+    np.testing.assert_allclose(values[:, 1], recorded.get("mode_2/position"), atol=1e-12)
+    flag = recorded.get("converged/position")
+    assert flag.max() == 1.0
+    assert int(np.argmax(values[:, 2] == 1.0)) == int(np.argmax(flag == 1.0))  # the sample
+    np.testing.assert_array_equal(values[:, 2], flag)
+
+
+@pytest.mark.timeout(200)
+def test_part_of_the_bag_with_its_clock(bag: Path, ros: tuple[Context, int]) -> None:
+    """--start/--end cut the bag on its log times (simulated time t_k = k ms here); /clock
+    comes from those times, and a use_sim_time node's clock follows it."""
+    ctx, domain = ros
+    node = Node("sim_time_reader", context=ctx,
+                parameter_overrides=[rclpy.parameter.Parameter("use_sim_time", value=True)])
+    hub: list[int] = []
+    clock: list[int] = []
+    subscribe_joint_states(node, c.HUB_STATE.name, lambda m: hub.append(m.ns),
+                           c.qos_profile(c.SENSOR, keep_all=True), _Log(), "hub")
+    node.create_subscription(c.message_class(c.CLOCK_TOPIC.type_name), c.CLOCK_TOPIC.name,
+                             lambda raw: clock.append(decode_clock(raw)),
+                             c.qos_profile(c.CLOCK, keep_all=True), raw=True)
+    ex = executor_for(ctx, node)
+    player = _replay(domain, bag, "--fast", "--start", "0.5", "--end", "1.0",
+                     "--topics", c.HUB_STATE.name, c.PZT_SENSOR_TOPIC.name)
+    want = [k * 1_000_000 for k in range(500, 1001)]
+    assert spin_for(ex, lambda: len(hub) >= len(want) and len(clock) >= len(want), 120), (
+        f"{len(hub)} hub states, {len(clock)} clocks of {len(want)}")
+    out, err = player.communicate(timeout=60)
+    assert player.returncode == 0, err
+    assert hub == want
+    assert clock == want
+    assert spin_for(ex, lambda: node.get_clock().now().nanoseconds == want[-1], 10)
+    assert f"replayed {2 * len(want)} messages, {len(want)} /clock" in out
+    node.destroy_node()
+
+
+@pytest.mark.timeout(200)
+def test_missing_and_late_readers_are_warned_about(bag: Path, ros: tuple[Context, int]
+                                                    ) -> None:
+    ctx, domain = ros
+    player = _replay(domain, bag, "--rate", "0.5", "--wait", "0", "--topics",
+                     c.HUB_STATE.name, c.PZT_SENSOR_TOPIC.name)      # 4 s of playing
+    late = Node("late_reader", context=ctx)
+    hub: list[int] = []
+    ex = executor_for(ctx, late)
+    # the player's publishers exist, and with --wait 0 it plays at once: join 1 s in
+    assert spin_for(ex, lambda: late.count_publishers(c.HUB_STATE.name) > 0, 60)
+    spin_for(ex, lambda: False, 1.0)
+    subscribe_joint_states(late, c.HUB_STATE.name, lambda m: hub.append(m.ns),
+                           c.qos_profile(c.SENSOR, durable=False), _Log(), "hub")
+    assert spin_for(ex, lambda: player.poll() is not None, 120)
+    _, err = player.communicate(timeout=30)
+    assert player.returncode == 0, err
+    lines = [ln for ln in err.splitlines() if ln.startswith("warning: ")]
+    assert f"warning: {c.HUB_STATE.name}: no reader when the replay began" in lines
+    joined = [ln for ln in lines if "joined" in ln]
+    assert len(joined) == 1, lines
+    assert "late_reader" in joined[0] and c.HUB_STATE.name in joined[0]
+    assert hub and hub[0] > 200_000_000     # it missed the first 0.2 s at least
+    late.destroy_node()
+
+
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize("args, message", [
+    (["--start", "-1"], "--start -1; allowed: a finite number >= 0 s"),
+    (["--start", "1", "--end", "0.5"], "--end 0.5; allowed: a finite number > --start (1 s)"),
+    (["--start", "99"], "--start 99 s is past the bag's end (2.000 s)"),
+    (["--rate", "inf"], "--rate inf; allowed: a finite number > 0"),
+], ids=["negative-start", "end-before-start", "start-past-end", "infinite-rate"])
+def test_bad_replay_options_are_one_line_and_exit_2(bag: Path, args: list[str],
+                                                    message: str) -> None:
+    with ros_context() as (_, domain):
+        res = subprocess.run([sys.executable, "-m", "flexarm_ros", "replay", str(bag),
+                              "--wait", "0", *args], env=child_env(domain),
+                             capture_output=True, text=True, timeout=50)
+    assert res.returncode == 2
+    assert message in res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1, res.stderr
