@@ -1,4 +1,4 @@
-"""What the controller nodes share: the preamble and the reject pattern.
+"""What the controller nodes share: the preamble, the reject pattern, ``/diagnostics``.
 
 A controller node reads the rig's configuration (``config_file``), declares how it
 synchronises (``lockstep``, ``expect_subscribers``) and, where it names samples, the
@@ -18,7 +18,8 @@ from rclpy.node import Node
 from controllers.config import Config, load_config
 from flexarm_ros.ros import contract as c
 from flexarm_ros.ros.authority import KeyParams, load_key, sign
-from flexarm_ros.ros.cdr import JointStateData, encode_joint_state
+from flexarm_ros.ros.cdr import JointStateData, cdr_stamp_ns, encode_joint_state
+from flexarm_ros.ros.diagnostics import Diagnostics, Health, input_health
 from flexarm_ros.ros.gate import MatchGate
 from flexarm_ros.ros.inputs import RejectionLog, subscribe_joint_states
 from flexarm_ros.ros.messages import MessageError
@@ -48,6 +49,13 @@ class ControllerNode(Node):
         self._origin: int | None = None
         self.estopped = False
         """The e-stop holds (:meth:`watch_estop`)."""
+        self.diagnostics = Diagnostics(self, self.health, lockstep=self.sync.lockstep)
+        """``/diagnostics`` once a second; ``rate_hz`` counts what :meth:`send` sends."""
+
+    def health(self, last: dict[str, int]) -> Health:
+        """This node's report on ``/diagnostics``: rejected inputs and the e-stop; a node
+        adds its own values (``last`` keeps counts between reports)."""
+        return input_health(self.rejections, self.estopped, last)
 
     def serve_start(self) -> None:
         """Offer ``~/start`` (std_srvs/Trigger): with ``wait_start`` the time origin is the
@@ -112,6 +120,7 @@ class ControllerNode(Node):
             self._gate = MatchGate(self, self.sync.expect_subscribers, self._advertised)
         self._gate.wait()
         pub.publish(data)
+        self.diagnostics.count(cdr_stamp_ns(data))
 
     def listen(self, topic: c.Topic, source: str, read: Callable[[JointStateData], T],
                handle: Callable[[int, T], None]) -> Any:

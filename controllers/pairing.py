@@ -92,3 +92,26 @@ class SampleGaps:
         periods = (ns - last) * self.rate_hz * 1e-9
         n = round(periods)
         return n - 1 if n >= 2 and abs(periods - n) <= self.tolerance else 0
+
+
+class HeldCommands:
+    """The commands a controller sent, by stamp, to find the one the plant held over an
+    interval (the last ``keep`` of them)."""
+
+    def __init__(self, rate_hz: float, keep: int = 1000) -> None:
+        self.period_ns = round(1e9 / rate_hz)
+        self.keep = keep
+        self.by_stamp: dict[int, float] = {}
+        self.latest = 0.0
+
+    def add(self, ns: int, value: float) -> None:
+        """The command stamped ``ns`` (the sample it answers) [its unit]."""
+        self.by_stamp[ns] = value
+        self.latest = value
+        if len(self.by_stamp) > self.keep:
+            del self.by_stamp[next(iter(self.by_stamp))]    # the oldest
+
+    def held_over(self, ns: int) -> float:
+        """The command held over the interval that ends at sample ``ns``: the one stamped
+        with the sample before, else the latest (a driver's stamps are not on a grid)."""
+        return self.by_stamp.get(ns - self.period_ns, self.latest)

@@ -12,6 +12,7 @@ from typing import Any
 from controllers.node_base import ControllerNode
 from controllers.pd import PdParams, pd_law
 from flexarm_ros.ros import contract as c
+from flexarm_ros.ros.diagnostics import Health
 from flexarm_ros.ros.messages import hub_reference, hub_state
 from flexarm_ros.ros.params import declare, field_values, run_node
 from flexarm_ros.ros.spin import spin_node
@@ -39,6 +40,12 @@ class PdNode(ControllerNode):
         self.listen(c.REFERENCE, "reference", hub_reference, self._on_reference)
         self.get_logger().info(f"PD Kp = {self.gains.kp:g}, Kd = {self.gains.kd:g}, "
                                f"limit {self.gains.torque_limit_nm:g} N m")
+
+    def health(self, last: dict[str, int]) -> Health:
+        """Adds the gains in use."""
+        h = super().health(last)
+        h.values.update(kp=self.gains.kp, kd=self.gains.kd)
+        return h
 
     def _retune(self, gains: PdParams) -> None:
         """Live tuning: eq. 48 with the new gains from the next sample on."""

@@ -21,6 +21,7 @@ from flexarm_ros.model.modal import modes_of
 from flexarm_ros.model.schema import ConfigError
 from flexarm_ros.ros import contract as c
 from flexarm_ros.ros.cdr import JointStateData
+from flexarm_ros.ros.diagnostics import Health
 from flexarm_ros.ros.messages import MessageError, entry, index_of, stamp_ns
 from flexarm_ros.ros.params import declare, field_values, run_node
 from flexarm_ros.ros.spin import spin_node
@@ -60,6 +61,12 @@ class PpfNode(ControllerNode):
         self.watch_estop()
         self.get_logger().info(f"PPF on {self.modes} modes, gains G = {design.gains}, "
                                f"eq. 52 margin {design.margin:.3g}")
+
+    def health(self, last: dict[str, int]) -> Health:
+        """Adds whether the filters act, and the design's margin to eq. 52 [1]."""
+        h = super().health(last)
+        h.values.update(active=self.controller.active, eq52_margin=self.controller.design.margin)
+        return h
 
     def _design(self, p: PpfParams) -> Any:
         """The PPF of ``p`` (eqs. 57-63), or why eq. 52 refuses it."""

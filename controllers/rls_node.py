@@ -1,14 +1,11 @@
 """``rls_node``: the RLS estimator of G21 (eqs. 64-80) as a ROS 2 node.
 
-Pairs the hub state (whose effort is the torque applied over the interval that
-ends at the sample) with the PZT sensor voltage of the same stamp, updates the
-estimator in stamp order (:mod:`controllers.pairing`), and publishes the frequency
-estimates every sample. A sample lost on the way restarts the regressor filters
-(:class:`~controllers.pairing.SampleGaps`, and ``skipped`` of
-:meth:`~controllers.rls.RlsEstimator.update`). When the flag's tests pass, adaptation
-stops, the estimates freeze, and the latched ``converged`` flag turns true, so a late
-joiner sees it. With the robust method's re-adaptation (``readapt``) it can turn false
-again: the estimator then needs the actuator command, which it reads here too.
+Pairs the hub state (its effort: the torque applied over the interval ending at the
+sample) with the PZT sensor voltage of the same stamp, updates the estimator in stamp
+order (:mod:`controllers.pairing`) and publishes the estimates every sample. A lost
+sample restarts the regressor filters (:class:`~controllers.pairing.SampleGaps`). When
+the flag's tests pass, the estimates freeze and the latched ``converged`` flag turns
+true; with ``readapt`` it can turn false again (then the actuator command is read too).
 """
 
 from __future__ import annotations
@@ -19,12 +16,13 @@ import numpy as np
 
 from controllers.estimator import flag_change, make_estimator
 from controllers.node_base import ControllerNode
-from controllers.pairing import InOrderPairs, SampleGaps
+from controllers.pairing import HeldCommands, InOrderPairs, SampleGaps
 from controllers.ppf import collocated_residues
 from controllers.rls_params import RlsParams, StartParams
 from flexarm_ros.model.modal import modes_of
 from flexarm_ros.ros import contract as c
 from flexarm_ros.ros.cdr import JointStateData, encode_bool, encode_joint_state
+from flexarm_ros.ros.diagnostics import Health
 from flexarm_ros.ros.messages import entry
 from flexarm_ros.ros.params import declare, field_values, run_node
 from flexarm_ros.ros.spin import spin_node
@@ -57,8 +55,7 @@ class RlsNode(ControllerNode):
         self._pairs = InOrderPairs()
         self._gaps = SampleGaps(self.rate)
         self._lost_seen = 0
-        self._actuator: dict[int, float] = {}
-        self._latest_actuator = 0.0
+        self._actuator = HeldCommands(self.rate)
         self._lost_logged = 0
         self._pub = self.advertise(c.ESTIMATES)
         self._flag = self.advertise(c.CONVERGED)
@@ -67,12 +64,21 @@ class RlsNode(ControllerNode):
                     lambda ns, hub: self._feed(self._pairs.add(0, ns, hub)))
         self.listen(c.PZT_SENSOR_TOPIC, "sensor", self._read_voltage,
                     lambda ns, v: self._feed(self._pairs.add(1, ns, v)))
-        self.listen(c.ACTUATOR_COMMAND, "actuator", self._read_actuator, self._on_actuator)
+        self.listen(c.ACTUATOR_COMMAND, "actuator", self._read_actuator, self._actuator.add)
         self.watch_estop()
         self._paused = 0
         self.get_logger().info(
             f"{self.params.method} estimator of G21 with {self.params.modes} modes, time scale "
             f"{self.params.time_scale_hz:g} Hz, P0 = {self.params.p0:g}")
+
+    def health(self, last: dict[str, int]) -> Health:
+        """Adds the estimator's state, its error (eq. 73) and the estimates [Hz]."""
+        h, est = super().health(last), self.estimator
+        freqs = est.frequencies_hz[:self.params.modes]
+        h.values.update({"state": "converged" if est.converged else "estimating",
+                         "error": float(getattr(est, "error", float("nan")))})
+        h.values.update({f"mode_{i + 1}_hz": float(f) for i, f in enumerate(freqs)})
+        return h
 
     def _read_hub(self, msg: JointStateData) -> tuple[float, float]:
         return (entry(msg, c.HUB_JOINT, "effort", self._torque_limit),
@@ -83,17 +89,6 @@ class RlsNode(ControllerNode):
 
     def _read_actuator(self, msg: JointStateData) -> float:
         return entry(msg, c.PZT_ACTUATOR, "effort", self._actuator_limit)
-
-    def _on_actuator(self, ns: int, value: float) -> None:
-        self._actuator[ns] = value
-        self._latest_actuator = value
-        if len(self._actuator) > 1000:
-            del self._actuator[next(iter(self._actuator))]    # the oldest
-
-    def _held_actuator(self, ns: int) -> float:
-        """The command held over the interval that ends at sample ``ns``: the one stamped
-        with the sample before, else the latest (a driver's stamps are not on a grid)."""
-        return self._actuator.get(ns - round(1e9 / self.rate), self._latest_actuator)
 
     def _skipped(self, ns: int) -> int:
         """Samples lost before this one. In lockstep the stamps are the sample grid, and
@@ -127,7 +122,7 @@ class RlsNode(ControllerNode):
             return self._publish(ns, False)
         skipped, self._paused = skipped + self._paused, 0     # a pause is a gap
         self._publish(ns, self.estimator.update(torque, voltage, skipped, hub_rate=rate,
-                                                actuator=self._held_actuator(ns)))
+                                                actuator=self._actuator.held_over(ns)))
 
     def _publish(self, ns: int, changed: bool) -> None:
         est, n = self.estimator, self.params.modes

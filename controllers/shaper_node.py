@@ -19,6 +19,7 @@ from flexarm_ros.model.modal import modes_of
 from flexarm_ros.model.schema import ConfigError
 from flexarm_ros.ros import contract as c
 from flexarm_ros.ros.cdr import decode_float64, encode_joint_state
+from flexarm_ros.ros.diagnostics import Health
 from flexarm_ros.ros.messages import MessageError, hub_state, index_of, stamp_ns
 from flexarm_ros.ros.params import declare, field_values, run_node
 from flexarm_ros.ros.spin import spin_node
@@ -51,6 +52,12 @@ class ShaperNode(ControllerNode):
             f"{self.shaper_params.name}: amplitudes {[round(a, 4) for a in shaper.amplitudes]}"
             f" at {[round(t, 4) for t in shaper.times]} s")
         self.get_logger().info(f"reference {self.ref_params.setpoint_rad:g} rad, {text}")
+
+    def health(self, last: dict[str, int]) -> Health:
+        """Adds the shaper and the set-point [rad]."""
+        h = super().health(last)
+        h.values.update(shaper=self.shaper_params.name, setpoint_rad=self.reference.target)
+        return h
 
     def _time(self, ns: int) -> float:
         return (ns - (self._origin or 0)) * 1e-9

@@ -1,14 +1,11 @@
-"""``plant_node``: the FE plant as a ROS 2 node (a thin shell around the model).
-
-Topics: :mod:`flexarm_ros.ros.plant_topics`. :class:`~flexarm_ros.model.plant_io.PlantRun`
-steps: ``lockstep``, once every input of ``inputs`` answered the sample (an error after
-``command_timeout_s``); ``realtime``, a timer with a watchdog that zeroes a silent input.
-"""
+"""``plant_node``: the FE plant as a ROS 2 node (a thin shell around the model). Topics:
+:mod:`flexarm_ros.ros.plant_topics`, and ``/diagnostics``. :class:`~flexarm_ros.model.
+plant_io.PlantRun` steps: ``lockstep``, once every input of ``inputs`` answered the sample
+(an error after ``command_timeout_s``); ``realtime``, a timer with a watchdog."""
 
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
 from typing import Any
 
 from rclpy.node import Node
@@ -19,6 +16,7 @@ from flexarm_ros.model.plant import Plant, build_plant_model
 from flexarm_ros.model.plant_io import PlantRun, PlantRunParams, run_defaults
 from flexarm_ros.model.schema import same_field, same_spec
 from flexarm_ros.ros.authority import AUTHORITY_DEFAULTS, AuthorityParams
+from flexarm_ros.ros.diagnostics import Diagnostics, plant_health
 from flexarm_ros.ros.inputs import RejectionLog, quiet_at_shutdown
 from flexarm_ros.ros.messages import index_of, stamp_ns
 from flexarm_ros.ros.params import EXIT_FAILED, SyncParams, declare, declare_config_file, run_node
@@ -27,7 +25,7 @@ from flexarm_ros.ros.services import serve_trigger
 from flexarm_ros.ros.spin import make_executor, spin_until
 
 
-@dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True)
 class PlantNodeParams(PlantRunParams):
     """The plant node's parameters; the model's values come from ``config_file``."""
 
@@ -51,16 +49,17 @@ class PlantNode(Node):
         self.run = PlantRun(self.plant, p.inputs, p.watchdog_samples, p.steps, p.mode,
                             p.estop_at_s)
         self.rejections = RejectionLog(self.get_logger())
-        self.done = Future()      # completes when the run ends (to spin until it)
-        self._t0_ns = 0
+        self.done, self._t0_ns = Future(), 0   # the run's end (spin until it); t = 0 [ns]
         self.topics = PlantTopics(self, self.lockstep, p.expect_subscribers)
         self.topics.listen(self.rejections, self.run.inputs.check, self._on_command,
                            p.command_key_file, p.allowed_commanders, self._on_estop)
         serve_trigger(self, "~/start", lambda: self.start() or "started")
         self.create_timer(0.05 if self.lockstep else 1.0 / p.rate_hz, quiet_at_shutdown(
             self, self._on_watch) if self.lockstep else self._on_tick)
-        self.get_logger().info(f"{p.mode} plant at {p.rate_hz:g} Hz, "
-                               f"{self.plant.model.ss.kept} flexible modes")
+        self.diagnostics = Diagnostics(self, lambda last: plant_health(
+            self.run, self.rejections, last), lockstep=self.lockstep)
+        self.get_logger().info(f"{p.mode} plant at {p.rate_hz:g} Hz, {self.plant.model.ss.kept} "
+                               "flexible modes")
 
     finished = property(lambda self: self.run.finished, doc="The run is over.")
 
@@ -73,7 +72,8 @@ class PlantNode(Node):
             self._publish()
 
     def _publish(self) -> None:
-        self.topics.publish(self._t0_ns + stamp_ns(self.plant.k, self.params.rate_hz),
+        self.diagnostics.count(ns := self._t0_ns + stamp_ns(self.plant.k, self.params.rate_hz))
+        self.topics.publish(ns,
                             self.plant.sample(), self.run.applied_torque,
                             self.plant.truth() if self.plant.rig.active else None)
 

@@ -186,10 +186,18 @@ def test_a_foreign_commander_is_refused_and_the_bag_equals_a_clean_runs(tmp_path
     assert 0 < refused <= sent, attacked.rejected
     a, b = _messages(clean.bag), _messages(attacked.bag)
     assert set(a) == set(b)
-    for topic in a:
+    for topic in set(a) - {c.DIAGNOSTICS.name}:   # the nodes' health differs, by design
         assert a[topic] == b[topic], topic
     log = (Path(attacked.bag) / "logs" / "plant_node.log").read_text()
     assert "not authorized" in log and "/intruder" in log
+    # /diagnostics says so, in the attacked run only (one report at t = 1 s of each run)
+    plant = {name: [r for r in read_run(Path(bag)).diagnostics if r.node == "plant_node"]
+             for name, bag in (("clean", clean.bag), ("attacked", attacked.bag))}
+    assert [r.t for r in plant["clean"]] == [r.t for r in plant["attacked"]] == [1.0]
+    clean_1, attacked_1 = plant["clean"][0], plant["attacked"][0]
+    assert clean_1.level == 0 and clean_1.values["rejected_inputs"] == "0"
+    assert attacked_1.level == 1 and "inputs rejected" in attacked_1.message
+    assert 0 < int(attacked_1.values["rejected_torque_(not_authorized)"]) <= refused
 
 
 def _applied(bag: str) -> np.ndarray:
@@ -216,7 +224,7 @@ def test_allowed_commanders_names_a_users_own_controller(tmp_path: Path) -> None
     assert refused.status == 0 and sent > 500, refused.reason
     assert 0 < refused.rejected.get("torque (not authorized)", 0) <= sent, refused.rejected
     a, b = _messages(clean.bag), _messages(refused.bag)
-    assert all(a[t] == b[t] for t in a) and set(a) == set(b)
+    assert all(a[t] == b[t] for t in set(a) - {c.DIAGNOSTICS.name}) and set(a) == set(b)
     log = (Path(refused.bag) / "logs" / "plant_node.log").read_text()
     assert "signed by my_controller, which is not in allowed_commanders" in log, log
     allowed, sent = _attacked_run(RunRequest(sc, PAPER_YAML, tmp_path / "allowed",

@@ -110,6 +110,26 @@ class Series:
         return self.values.get(key, np.full(self.t.size, math.nan))
 
 
+@dataclass(frozen=True)
+class Report:
+    """One node's status in a ``/diagnostics`` message."""
+
+    t: float
+    """Its stamp [s] (simulated time in lockstep)."""
+    node: str
+    level: int
+    """0 OK, 1 WARN, 2 ERROR."""
+    message: str
+    values: dict[str, str]
+
+
+def _reports(data: bytes) -> list[Report]:
+    msg = decode(c.DIAGNOSTICS.type_name, data)
+    t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+    return [Report(t, s.name, int(s.level), s.message, {kv.key: kv.value for kv in s.values})
+            for s in msg.status]
+
+
 @dataclass
 class RunData:
     """All contract topics of one bag as arrays."""
@@ -120,6 +140,8 @@ class RunData:
     converged_flags: list[bool]
     tuning: list[tuple[float, str]] = field(default_factory=list)
     """Live-tuning changes: (log time [s], 'NODE: NAME OLD -> NEW')."""
+    diagnostics: list[Report] = field(default_factory=list)
+    """The nodes' ``/diagnostics`` reports, in log-time order."""
 
     @property
     def t0(self) -> float:
@@ -185,6 +207,7 @@ def read_run(bag: Path) -> RunData:
     counts: dict[str, int] = {}
     flags: list[bool] = []
     tuning: list[tuple[float, str]] = []
+    reports: list[Report] = []
     wanted = {t.name for t in c.TOPICS if t.name != c.CLOCK_TOPIC.name}
     for topic, type_name, _log, data in iter_raw(bag, wanted):
         counts[topic] = counts.get(topic, 0) + 1
@@ -195,6 +218,11 @@ def read_run(bag: Path) -> RunData:
                 tuning.append((_log * 1e-9, decode_string(data)))
             except MessageError as exc:
                 raise BagError(f"{mcap_path(bag)}: {topic}: {exc}") from None
+        elif topic == c.DIAGNOSTICS.name:
+            try:
+                reports += _reports(data)
+            except Exception as exc:   # rosbags' deserialiser: any error is a bad message
+                raise BagError(f"{mcap_path(bag)}: {topic}: malformed ({exc})") from None
         elif type_name == "sensor_msgs/msg/JointState":
             raw.setdefault(topic, []).append(data)
     if not counts:
@@ -205,7 +233,7 @@ def read_run(bag: Path) -> RunData:
                   for topic, items in raw.items()}
     except MessageError as exc:
         raise BagError(f"{mcap_path(bag)}: {exc}") from None
-    return RunData(Path(bag), series, counts, flags, tuning)
+    return RunData(Path(bag), series, counts, flags, tuning, reports)
 
 
 def estimator_outcome(run: RunData) -> tuple[list[float], float | None]:

@@ -2,9 +2,8 @@
 
 Raw subscriptions (exact bytes) into :class:`~flexarm_ros.bag.recording.Recording`, which
 says how each message is logged (and what ``writer_process``, ``wait_start`` and the
-command key change). It stops on SIGINT, SIGTERM or ``~/finish`` (which drains first);
-if the bag cannot be written, it logs one line and exits with status 1.
-"""
+command key change), and reports its health on ``/diagnostics``. It stops on SIGINT,
+SIGTERM or ``~/finish`` (which drains first); an unwritable bag: one line, exit 1."""
 
 from __future__ import annotations
 
@@ -22,6 +21,7 @@ from flexarm_ros.model.paths import default_bag_root
 from flexarm_ros.model.schema import ConfigError, same_field, spec
 from flexarm_ros.ros import contract as c
 from flexarm_ros.ros.authority import AUTHORITY_DEFAULTS, AuthorityParams
+from flexarm_ros.ros.diagnostics import Diagnostics
 from flexarm_ros.ros.params import declare, run_node
 from flexarm_ros.ros.services import serve_trigger
 from flexarm_ros.ros.spin import make_executor, spin_until
@@ -65,13 +65,14 @@ class RecorderNode(Node):
             raise ConfigError(f"parameter bag_dir: {why}") from None
         self.writer = self.recording.writer
         # Subscribe once spun (the EventsExecutor can miss what arrives before).
-        self._subscribe_timer = self.create_timer(0.001, self._subscribe)
-        self._subscribed = False
+        self._subscribed, self._subscribe_timer = False, self.create_timer(0.001, self._subscribe)
         serve_trigger(self, "~/finish", lambda: self.request_finish() or "draining")
         if p.wait_start:
             self.recording.started = False                      # nothing until ~/start
             serve_trigger(self, "~/start", self._start)
         self.create_timer(0.05, self._poll)
+        self.diagnostics = Diagnostics(self, self.recording.health, self.recording.written,
+                                       stamp=lambda: self.recording.sample_ns)
         self.get_logger().info(f"recording {len(c.TOPICS)} topics to {self.writer.path}")
 
     @property
@@ -117,8 +118,7 @@ class RecorderNode(Node):
     def _log_closed(self) -> None:
         refused = self.recording.unauthorized
         self.get_logger().info(f"closed {self.writer.directory} with {self.recording.counts()}"
-                               + (f"; {refused} unsigned commands not recorded" if refused
-                                  else ""))
+                               + f"; {refused} unsigned commands not recorded" * (refused > 0))
 
     def close(self) -> None:
         """Close the bag (idempotent)."""

@@ -26,6 +26,7 @@ from flexarm_ros.bag.writer_process import BagWriteError, BagWriterProcess
 from flexarm_ros.ros import contract as c
 from flexarm_ros.ros.authority import DEFAULT_COMMANDERS, check_commanders, load_key, verify
 from flexarm_ros.ros.cdr import cdr_stamp_ns, decode_joint_state, encode_joint_state
+from flexarm_ros.ros.diagnostics import Health
 from flexarm_ros.ros.messages import MessageError
 
 STAMPED = {"sensor_msgs/msg/JointState", "rosgraph_msgs/msg/Clock"}
@@ -113,6 +114,7 @@ class Recording:
         ticks = topic.name in SAMPLE_TOPICS
         name = topic.name
         command = name in COMMAND_TOPICS
+        quiet = name == c.DIAGNOSTICS.name  # 1 Hz from every node: not what a drain waits for
 
         def record(data: bytes) -> None:
             if ticks and self._window is None and not self.closed:
@@ -140,7 +142,8 @@ class Recording:
                 self.writer.write(name, data, ns)
             except (BagWriteError, OSError) as exc:
                 self.fail(exc)
-            self.last_message = time.monotonic()
+            if not quiet:
+                self.last_message = time.monotonic()
 
         return record
 
@@ -191,6 +194,29 @@ class Recording:
             self.writer.close()
         except (BagWriteError, OSError) as exc:
             self.fail(exc)
+
+    @property
+    def sample_ns(self) -> int | None:
+        """In lockstep, the latest sample time seen [ns]; else None."""
+        return self._clock_ns
+
+    def written(self) -> int:
+        """Messages written so far."""
+        return sum(self.counts().values())
+
+    def health(self, last: dict[str, int]) -> Health:
+        """The recorder's report on ``/diagnostics``: messages written, commands refused
+        (a WARN while more are), and an ERROR once the bag could not be written."""
+        h = Health({"messages": self.written(), "refused_commands": self.unauthorized,
+                    "state": "closed" if self.closed else "recording" if self.started
+                    else "waiting for ~/start"})
+        if self.unauthorized > last.get("refused", 0):
+            h.warnings.append(f"{self.unauthorized - last.get('refused', 0)} commands without "
+                              "a valid signature since the last report: not recorded")
+        last["refused"] = self.unauthorized
+        if self.error:
+            h.errors.append(self.error)
+        return h
 
     def counts(self) -> dict[str, int]:
         """Messages per topic that the writer took (topics with any)."""

@@ -55,6 +55,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--allow-commander", action="append", default=[], metavar="NODE",
                         help="also apply commands signed with the run's key by node NODE "
                              "(your own controller; repeatable)")
+    parser.add_argument("--live", type=int, nargs="?", const=8765, default=None,
+                        metavar="PORT", help="serve the topics to Foxglove on "
+                        "ws://127.0.0.1:PORT while the run goes (default port 8765; 0: any)")
     parser.add_argument("--external-plant", action="store_true",
                         help="a hardware driver replaces plant_node (needs --realtime); "
                              "record for --duration seconds of wall time")
@@ -79,7 +82,7 @@ def request_from(args: argparse.Namespace, scenario_name: str, bag_root: Path,
         external_plant=getattr(args, "external_plant", False),
         command_key=getattr(args, "command_key", None),
         also_allowed=tuple(getattr(args, "allow_commander", ())),
-        estop_at_s=getattr(args, "estop_at", None))
+        estop_at_s=getattr(args, "estop_at", None), live_port=getattr(args, "live", None))
 
 
 def describe(r: RunResult) -> str:

@@ -109,9 +109,16 @@ TUNING = Topic(
     "a parameter change accepted at run time (ros2 param set, or a set_parameters call): "
     "'NODE: NAME OLD -> NEW[; ...]'", rate="on change")
 
+DIAGNOSTICS = Topic(
+    "/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", SENSOR, "every node",
+    "one status per node, named after it: level OK / WARN / ERROR, a message, and values "
+    "rate_hz (samples handled per second), rejected_inputs, estop, and the node's own "
+    "(plant: deadline_misses, limit_hits; rls: state, error, mode_i_hz; ppf: "
+    "eq52_margin, active; recorder: messages, refused_commands)", rate="1 Hz (node clock)")
+
 TOPICS: tuple[Topic, ...] = (CLOCK_TOPIC, HUB_STATE, PZT_SENSOR_TOPIC, REFERENCE, SETPOINT,
                              TORQUE_COMMAND, ACTUATOR_COMMAND, ESTIMATES, CONVERGED, ESTOP,
-                             TUNING)
+                             TUNING, DIAGNOSTICS)
 """Every topic of the contract; the recorder records all of them."""
 
 BY_NAME: dict[str, Topic] = {t.name: t for t in TOPICS}

@@ -36,6 +36,7 @@ from flexarm_ros.runs.domains import allocate_domain
 from flexarm_ros.runs.external import ExternalReport
 from flexarm_ros.runs.graph import compose
 from flexarm_ros.runs.in_process import run_in_process
+from flexarm_ros.runs.live import serving
 from flexarm_ros.runs.processes import child_env, run_processes
 from flexarm_ros.runs.request import REALTIME_DEFAULT_HZ, RunRequest, RunResult
 from flexarm_ros.runs.support import Plan, Progress, RunError, read_summary
@@ -129,7 +130,7 @@ def run(request: RunRequest, progress: Progress | None = None) -> RunResult:
              else allocate_domain())
     failure: RunError | None = None
     report: ExternalReport | None = None
-    with lease:
+    with lease, serving(request.live_port, lease.domain_id):
         started = time.monotonic()
         try:
             summary, wall, report = runner(p, request, lease.domain_id, progress)

@@ -44,6 +44,9 @@ class RunRequest:
     also_allowed: tuple[str, ...] = ()
     """Node names whose signed commands the plant applies besides the graph's own
     commanders (a user's own controller holding the run's key)."""
+    live_port: int | None = None
+    """Serve the run's topics on a Foxglove WebSocket on this port (0: any free one;
+    :mod:`flexarm_ros.runs.live`); None: no live view."""
     external_plant: bool = False
     """A hardware driver (or any node honouring the contract) replaces plant_node: the
     graph runs in realtime, and the run lasts ``duration_s`` of wall time."""
