@@ -185,6 +185,22 @@ class ShapedReference:
         self.steps.head[0].pending = n + 1
         self.target = target_rad
 
+    def reshaped(self, shaper: Shaper | None, t: float) -> ShapedReference | None:
+        """This reference continued from ``t`` [s] with ``shaper`` (live tuning), or None
+        while a step is being shaped at ``t``: a move under way ends with the shaper it
+        began with. Steps queued for later are shaped by the new one."""
+        pending = int(self.steps.head[0].pending)
+        t0, amp = self.steps.t0[:pending], self.steps.amp[:pending]
+        started = t0 <= t
+        if self.table.shaped and np.any(started & (t - t0 <= self.table.duration + 1e-9)):
+            return None
+        new = ShapedReference(shaper, float(self.steps.head[0].folded + amp[started].sum()))
+        level = new.target
+        for start, step in zip(t0[~started], amp[~started], strict=True):
+            level += float(step)
+            new.set_target(float(start), level)
+        return new
+
     def warm_up(self) -> None:
         """Load the compiled kernels (a first call costs tens of milliseconds) on
         throwaway state, so that the first sample of a run does not pay for it."""

@@ -14,6 +14,7 @@ from typing import Any
 
 from controllers.node_base import ControllerNode
 from controllers.reference import SETPOINT_LIMIT_RAD, ReferenceParams, ShapedReference
+from controllers.shaper_families import Shaper
 from controllers.shapers import ShaperParams, build_shaper
 from flexarm_ros.model.modal import modes_of
 from flexarm_ros.model.schema import ConfigError
@@ -23,6 +24,10 @@ from flexarm_ros.ros.diagnostics import Health
 from flexarm_ros.ros.messages import MessageError, hub_state, index_of, stamp_ns
 from flexarm_ros.ros.params import declare, field_values, run_node
 from flexarm_ros.ros.spin import spin_node
+from flexarm_ros.ros.tuning import make_tunable
+
+TUNABLE = ("name", "design_error")
+"""What ``ros2 param set /shaper_node ...`` may change while it runs (live tuning)."""
 
 
 class ShaperNode(ControllerNode):
@@ -30,16 +35,19 @@ class ShaperNode(ControllerNode):
 
     def __init__(self, **node_kwargs: Any) -> None:
         super().__init__("shaper_node", **node_kwargs)
-        self.shaper_params = declare(self, ShaperParams, field_values(self.config.shaper))
+        self.shaper_params = declare(self, ShaperParams, field_values(self.config.shaper),
+                                     tunable=TUNABLE)
         self.ref_params = declare(self, ReferenceParams, field_values(self.config.reference))
         self.rate = self.declare_rate()
-        try:
-            shaper = build_shaper(self.shaper_params, modes_of(self.config.model))
-        except ValueError as exc:
-            raise ConfigError(str(exc)) from None
+        shaper = self._build(self.shaper_params)
         self.reference = ShapedReference(shaper)
         self.reference.warm_up()
         self.reference.command(self.ref_params)
+        self._next: tuple[ShaperParams, Shaper | None] | None = None
+        """A shaper set at run time, waiting for the move under way to end."""
+        make_tunable(self, ShaperParams, TUNABLE, lambda: self.shaper_params,
+                     lambda p: setattr(self, "_next", (p, self._build(p))),
+                     lambda p: r if isinstance(r := self._build(p, quiet=True), str) else None)
         self._last_t = 0.0
         self.serve_start()
         self._pub = self.advertise(c.REFERENCE)
@@ -59,10 +67,26 @@ class ShaperNode(ControllerNode):
         h.values.update(shaper=self.shaper_params.name, setpoint_rad=self.reference.target)
         return h
 
+    def _build(self, p: ShaperParams, quiet: bool = False) -> Any:
+        """The shaper of ``p``; why the registry refuses it (a ConfigError, or the reason
+        itself with ``quiet``)."""
+        try:
+            return build_shaper(p, modes_of(self.config.model))
+        except ValueError as exc:
+            if quiet:
+                return str(exc)
+            raise ConfigError(str(exc)) from None
+
     def _time(self, ns: int) -> float:
         return (ns - (self._origin or 0)) * 1e-9
 
     def _publish(self, ns: int) -> None:
+        if self._next is not None and (ref := self.reference.reshaped(
+                self._next[1], self._time(ns))) is not None:
+            self.shaper_params, self.reference, self._next = self._next[0], ref, None
+            self.get_logger().info(f"shaper {self.shaper_params.name} (design error "
+                                   f"{self.shaper_params.design_error:g}) from t = "
+                                   f"{self._time(ns):.3f} s")
         theta_d, rate = self.reference.at(self._time(ns))
         self.send(self._pub, encode_joint_state(ns, (c.HUB_JOINT,), (theta_d,), (rate,)))
 

@@ -143,3 +143,58 @@ def test_a_change_during_a_run_is_recorded_in_the_bag(tmp_path: Path) -> None:
     assert [text for _, text in changes] == ["pd_node: kp 55 -> 70"], changes
     log = (Path(result.bag) / "logs" / "pd_node.log").read_text()
     assert "tuned: kp 55 -> 70" in log
+
+
+@pytest.mark.timeout(120)
+def test_a_new_shaper_shapes_the_next_move_and_the_move_under_way_ends_with_the_old() -> None:
+    """ZV, then ZVD set while the first 0.5 rad move is being shaped. Closed form: the
+    first impulse of ZV is 1 / (1 + K), of ZVD 1 / (1 + K)^2, K = exp(-zeta pi /
+    sqrt(1 - zeta^2)) (Singer and Seering); the second comes half a period later."""
+    import math
+
+    from std_msgs.msg import Float64
+
+    from controllers.shaper_node import ShaperNode
+
+    with ros_context() as (ctx, _):
+        shaper = ShaperNode(context=ctx, parameter_overrides=[
+            Parameter("lockstep", value=True), Parameter("name", value="zv")])
+        probe = Probe(ctx, c.REFERENCE.name)
+        user = Node("user", context=ctx)
+        setpoint = user.create_publisher(Float64, c.SETPOINT.name, c.qos_profile(c.SENSOR))
+        client = AsyncParameterClient(user, "/shaper_node")
+        ex = executor_for(ctx, shaper, probe, user)
+        zeta = shaper.shaper_params.design_zeta
+        k_ = math.exp(-zeta * math.pi / math.sqrt(1 - zeta**2))
+        half_period = shaper.reference.shaper.times[1]
+
+        def reference_after(k: int) -> float:
+            """Send hub state k; the reference for sample k + 1 [rad]."""
+            probe.got.clear()
+            probe.pubs[c.HUB_STATE.name].publish(joint_state(k * 1_000_000, ("hub",), (0.0,),
+                                                             (0.0,), (0.0,)))
+            assert spin_for(ex, lambda: any(m.header.stamp.nanosec == (k + 1) * 1_000_000
+                                            or m.header.stamp.sec for m in probe.got), 20)
+            return probe.got[-1].position[0]
+
+        assert spin_for(ex, lambda: shaper.count_subscribers(c.REFERENCE.name) > 0, 20)
+        assert spin_for(ex, lambda: probe.pubs[c.HUB_STATE.name].get_subscription_count(), 20)
+        assert reference_after(0) == pytest.approx(0.5 / (1 + k_), abs=1e-12)
+        (ok,) = _set(ex, client, name="zvd")
+        assert ok.successful, ok.reason
+        (res,) = _set(ex, client, name="zz")
+        assert not res.successful and res.reason.startswith(
+            "parameter name = 'zz' is not allowed; allowed: one of 'none', 'zv'"), res.reason
+        (res,) = _set(ex, client, design_error=20.0)     # rclpy's range check, first
+        assert not res.successful and "design_error out of range" in res.reason
+        assert "Max: 10.0" in res.reason
+        assert reference_after(100) == pytest.approx(0.5 / (1 + k_), abs=1e-12)  # still ZV
+        rest = round(half_period * 1000) + 20
+        assert reference_after(rest) == pytest.approx(0.5, abs=1e-12)
+        assert shaper.shaper_params.name == "zvd"
+        setpoint.publish(Float64(data=0.0))
+        assert spin_for(ex, lambda: shaper.reference.target == 0.0, 20)
+        first = reference_after(rest + 50)
+        assert first == pytest.approx(0.5 - 0.5 / (1 + k_) ** 2, abs=1e-12)
+        for n in (shaper, probe, user):
+            n.destroy_node()

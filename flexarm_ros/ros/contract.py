@@ -105,7 +105,8 @@ ESTOP = Topic(
     "pauses meanwhile", rate="on change")
 
 TUNING = Topic(
-    "/flexarm/tuning", "std_msgs/msg/String", SENSOR, "pd_node, ppf_node (live tuning)",
+    "/flexarm/tuning", "std_msgs/msg/String", SENSOR,
+    "pd_node, ppf_node, shaper_node (live tuning)",
     "a parameter change accepted at run time (ros2 param set, or a set_parameters call): "
     "'NODE: NAME OLD -> NEW[; ...]'", rate="on change")
 
