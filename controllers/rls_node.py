@@ -12,8 +12,6 @@ from __future__ import annotations
 
 from typing import Any
 
-import numpy as np
-
 from controllers.estimator import flag_change, make_estimator
 from controllers.node_base import ControllerNode
 from controllers.pairing import HeldCommands, InOrderPairs, SampleGaps
@@ -127,8 +125,9 @@ class RlsNode(ControllerNode):
     def _publish(self, ns: int, changed: bool) -> None:
         est, n = self.estimator, self.params.modes
         flag = 1.0 if est.converged else 0.0
-        freqs = np.nan_to_num(est.frequencies_hz[:n])       # 0: no estimate yet
-        zetas = np.nan_to_num(est.damping_ratios[:n])
+        # 0: no estimate yet (NaN); plain floats, as np.nan_to_num cost ~20 us a call
+        freqs = [f if f == f else 0.0 for f in est.frequencies_hz[:n].tolist()]
+        zetas = [z if z == z else 0.0 for z in est.damping_ratios[:n].tolist()]
         self.send(self._pub, encode_joint_state(ns, self.names, (*freqs, flag), (*zetas, 0.0)))
         if changed:
             self._flag.publish(encode_bool(est.converged))
