@@ -183,8 +183,10 @@ def test_cli_run_json_names_the_bag_and_the_estimates(tmp_path: Path) -> None:
     (["suite", "nope"], "unknown suite 'nope'; allowed: paper"),
     (["run", "pd", "--grouped", "--in-process"],
      "--grouped is a layout of separate processes; allowed: --grouped or --in-process"),
+    (["run", "pd", "--live", "70000"],
+     "--live 70000: not a port; allowed: 0 (any free one) to 65535"),
 ], ids=["unknown-scenario", "negative-duration", "rate-too-low", "unknown-suite",
-        "two-layouts"])
+        "two-layouts", "live-not-a-port"])
 def test_cli_bad_usage_is_exit_2_in_one_line_with_no_bag(tmp_path: Path, args: list[str],
                                                          message: str) -> None:
     res = _flexarm(*args, "--bag-dir", str(tmp_path))

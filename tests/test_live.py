@@ -93,3 +93,24 @@ def test_a_websocket_client_subscribes_and_decodes_the_running_rig(tmp_path: Pat
                for _, p in got[c.DIAGNOSTICS.name]]
     names = {s.name for r in reports for s in r.status}
     assert names <= {"plant_node", "shaper_node", "pd_node", "recorder_node"} and names
+
+
+@pytest.mark.timeout(120)
+def test_a_taken_port_is_one_line_exit_2_and_no_bag(tmp_path: Path) -> None:
+    import socket
+
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        with allocate_domain() as lease:
+            res = subprocess.run([sys.executable, "-m", "flexarm_ros", "run", "pd", "--live",
+                                  str(port), "--in-process", "--duration", "0.5",
+                                  "--bag-dir", str(tmp_path)], env=child_env(lease.domain_id),
+                                 capture_output=True, text=True, timeout=100)
+    assert res.returncode == 2, res.stderr
+    assert res.stderr.strip().startswith(f"flexarm run: error: --live {port}: cannot serve "
+                                         "on 127.0.0.1: ")
+    assert res.stderr.strip().endswith("allowed: a free port")
+    assert len(res.stderr.strip().splitlines()) == 1
+    assert list(tmp_path.iterdir()) == []

@@ -116,13 +116,6 @@ def run(request: RunRequest, progress: Progress | None = None) -> RunResult:
     if request.in_process and request.grouped:
         raise ConfigError("--grouped is a layout of separate processes; allowed: "
                           "--grouped or --in-process, not both")
-    p = plan(request)
-    layout = ("in-process" if request.in_process else
-              "grouped" if request.grouped else "processes")
-    result = RunResult(request.scenario.name, 0, "", str(p.bag_dir),
-                       str(Path(request.base_config).resolve()), layout,
-                       "realtime" if request.realtime else "lockstep", p.rate_hz)
-    runner = run_in_process if request.in_process else run_processes
     # A run of ours gets a private domain; with a driver, the graph joins the driver's
     # (ROS_DOMAIN_ID of the environment, as any ROS node would).
     lease = (_EnvironmentDomain() if request.external_plant
@@ -130,7 +123,15 @@ def run(request: RunRequest, progress: Progress | None = None) -> RunResult:
              else allocate_domain())
     failure: RunError | None = None
     report: ExternalReport | None = None
+    # the live view listens before the plan makes the bag: a taken port leaves no bag
     with lease, serving(request.live_port, lease.domain_id):
+        p = plan(request)
+        layout = ("in-process" if request.in_process else
+                  "grouped" if request.grouped else "processes")
+        result = RunResult(request.scenario.name, 0, "", str(p.bag_dir),
+                           str(Path(request.base_config).resolve()), layout,
+                           "realtime" if request.realtime else "lockstep", p.rate_hz)
+        runner = run_in_process if request.in_process else run_processes
         started = time.monotonic()
         try:
             summary, wall, report = runner(p, request, lease.domain_id, progress)
