@@ -17,6 +17,7 @@ import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -227,7 +228,8 @@ def test_realtime_plant_and_the_example_driver_refuse_a_foreign_commander(tmp_pa
 
 @pytest.mark.timeout(300)
 def test_the_example_driver_obeys_the_e_stop(tmp_path: Path) -> None:
-    """The graph's PD commands a slew; after 400 of its commands a node latches
+    """The graph's PD commands a slew; 400 of its commands after the recorder reports on
+    /diagnostics that it records (the run has started), a node latches
     /flexarm/estop true: from the next sample on the driver applies zero torque (the
     hub state's effort, in the bag) although the PD goes on commanding (the e-stop's
     arrival at the recorder, plus the skew of two deliveries, marks "from")."""
@@ -248,14 +250,23 @@ def test_the_example_driver_obeys_the_e_stop(tmp_path: Path) -> None:
         estop = node.create_publisher(c.message_class(c.ESTOP.type_name), c.ESTOP.name,
                                       c.qos_profile(c.LATCHED))
         seen = [0]
+        recording = threading.Event()
 
-        def on_command(_: bytes) -> None:
-            seen[0] += 1
+        def on_command(_: bytes) -> None:    # counted once the recorder records
+            seen[0] += recording.is_set()
             if seen[0] == 400:
                 estop.publish(encode_bool(True))
+
+        def on_diagnostics(msg: Any) -> None:   # the recorder says when ~/start came
+            if any(s.name == "recorder_node" and any(
+                    kv.key == "state" and kv.value == "recording" for kv in s.values)
+                   for s in msg.status):
+                recording.set()
         node.create_subscription(c.message_class(c.TORQUE_COMMAND.type_name),
                                  c.TORQUE_COMMAND.name, on_command,
                                  c.qos_profile(c.SENSOR), raw=True)
+        node.create_subscription(c.message_class(c.DIAGNOSTICS.type_name),
+                                 c.DIAGNOSTICS.name, on_diagnostics, c.qos_profile(c.SENSOR))
         ex = executor_for(ctx, node)
         stop = threading.Event()
         spinner = threading.Thread(target=lambda: spin_for(ex, stop.is_set, 300),

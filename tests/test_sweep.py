@@ -150,7 +150,7 @@ def test_a_worker_killed_mid_sweep_loses_and_repeats_no_point(tmp_path: Path,
                                                               scheduler) -> None:
     address, procs = scheduler
     out = tmp_path / "out"
-    spec = _spec(tmp_path, duration=15.0, count=10)               # 40 points
+    spec = _spec(tmp_path, duration=15.0, count=40)               # 160 points
     sweep = subprocess.Popen([sys.executable, "-m", "flexarm_ros", "sweep", str(spec),
                               "--scheduler", address, "--chunk", "1", "--out", str(out),
                               "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
@@ -165,11 +165,11 @@ def test_a_worker_killed_mid_sweep_loses_and_repeats_no_point(tmp_path: Path,
     assert sweep.returncode == 0, stderr
     rows = _rows(out)
     indices = [r["index"] for r in rows]
-    assert sorted(indices) == list(range(40))                    # none lost, none twice
+    assert sorted(indices) == list(range(160))                   # none lost, none twice
     by_worker = {w: sum(r["worker"] == w for r in rows) for w in {r["worker"] for r in rows}}
     assert len(by_worker) == 2                                   # "a" ran some, then died
-    assert procs[1].poll() is not None and min(by_worker.values()) < 20
-    assert json.loads(stdout)["run_now"] == 40
+    assert procs[1].poll() is not None and min(by_worker.values()) < 80
+    assert json.loads(stdout)["run_now"] == 160
 
 
 def test_interrupted_and_resumed_with_the_same_out(tmp_path: Path) -> None:

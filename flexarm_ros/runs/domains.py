@@ -8,12 +8,14 @@ by the kernel even if the holder is killed.
 from __future__ import annotations
 
 import fcntl
+import itertools
 import os
 import tempfile
 from pathlib import Path
 
 FIRST_DOMAIN = 1
 LAST_DOMAIN = 101  # ROS 2 recommends 0-101 on Linux (ephemeral port limits)
+_CALLS = itertools.count()
 
 
 class DomainLease:
@@ -51,8 +53,11 @@ def allocate_domain() -> DomainLease:
     RuntimeError
         When every domain is taken.
     """
-    start = FIRST_DOMAIN + os.getpid() % (LAST_DOMAIN - FIRST_DOMAIN + 1)
     span = LAST_DOMAIN - FIRST_DOMAIN + 1
+    # Each call of a process starts one further on: a domain just released is not the next
+    # one taken, while a process of the run before may still be leaving it (its latched
+    # e-stop, say, would still reach the new run's nodes).
+    start = FIRST_DOMAIN + (os.getpid() + next(_CALLS)) % span
     for i in range(span):
         domain = FIRST_DOMAIN + (start - FIRST_DOMAIN + i) % span
         fd = os.open(lock_dir() / f"domain_{domain}.lock", os.O_CREAT | os.O_RDWR, 0o666)
