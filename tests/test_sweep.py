@@ -186,7 +186,7 @@ def test_interrupted_and_resumed_with_the_same_out(tmp_path: Path) -> None:
     finally:
         if first.poll() is None:
             first.kill()
-    assert "Traceback" not in stderr and "interrupted" in stderr
+    assert "Traceback" not in stderr and "interrupted" in stderr, stderr
     before = sorted(r["index"] for r in _rows(out))
     assert 0 < len(before) < 40 and len(set(before)) == len(before)
     again = subprocess.run(args, capture_output=True, text=True, timeout=600, cwd=REPO)

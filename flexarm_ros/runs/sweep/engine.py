@@ -104,6 +104,13 @@ def client(scheduler: str | None, workers: int | None,
     c = Client(cluster)
     try:
         yield c
+    except BaseException:
+        # Ctrl-C (or a failure) ends the sweep: what the engine logs while its workers are
+        # torn down mid-task (tornado's "Exception in callback" tracebacks) is not the
+        # user's news; the command says "interrupted" in one line.
+        for name in ("distributed", "tornado", "asyncio"):
+            logging.getLogger(name).setLevel(logging.CRITICAL)
+        raise
     finally:
         c.close()
         cluster.close()
