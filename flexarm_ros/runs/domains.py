@@ -8,14 +8,15 @@ by the kernel even if the holder is killed.
 from __future__ import annotations
 
 import fcntl
-import itertools
 import os
 import tempfile
+import time
 from pathlib import Path
 
 FIRST_DOMAIN = 1
 LAST_DOMAIN = 101  # ROS 2 recommends 0-101 on Linux (ephemeral port limits)
-_CALLS = itertools.count()
+COOL_DOWN_S = 20.0
+"""How long a released domain is left alone while others are free [s]."""
 
 
 class DomainLease:
@@ -28,6 +29,7 @@ class DomainLease:
     def release(self) -> None:
         """Free the domain for other runs."""
         if self._fd >= 0:
+            os.utime(self._fd)          # when it was released (see COOL_DOWN_S)
             os.close(self._fd)
             self._fd = -1
 
@@ -54,17 +56,29 @@ def allocate_domain() -> DomainLease:
         When every domain is taken.
     """
     span = LAST_DOMAIN - FIRST_DOMAIN + 1
-    # Each call of a process starts one further on: a domain just released is not the next
-    # one taken, while a process of the run before may still be leaving it (its latched
-    # e-stop, say, would still reach the new run's nodes).
-    start = FIRST_DOMAIN + (os.getpid() + next(_CALLS)) % span
-    for i in range(span):
-        domain = FIRST_DOMAIN + (start - FIRST_DOMAIN + i) % span
-        fd = os.open(lock_dir() / f"domain_{domain}.lock", os.O_CREAT | os.O_RDWR, 0o666)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            os.close(fd)
-            continue
-        return DomainLease(domain, fd)
+    start = FIRST_DOMAIN + os.getpid() % span
+    # A domain released less than COOL_DOWN_S ago is skipped while another is free: a
+    # process of the run before may still be leaving it, and what it still sends (a
+    # latched e-stop, transient-local samples) would reach the new run's nodes.
+    for cool in (True, False):
+        for i in range(span):
+            domain = FIRST_DOMAIN + (start - FIRST_DOMAIN + i) % span
+            lease = _try(domain, cool)
+            if lease is not None:
+                return lease
     raise RuntimeError(f"all ROS domains {FIRST_DOMAIN}-{LAST_DOMAIN} are in use")
+
+
+def _try(domain: int, cool: bool) -> DomainLease | None:
+    """The lease of ``domain`` if it is free (and, with ``cool``, not just released)."""
+    fd = os.open(lock_dir() / f"domain_{domain}.lock", os.O_CREAT | os.O_RDWR, 0o666)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        os.close(fd)
+        return None
+    if cool and time.time() - os.fstat(fd).st_mtime < COOL_DOWN_S:
+        os.close(fd)
+        return None
+    return DomainLease(domain, fd)
+
