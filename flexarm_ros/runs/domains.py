@@ -29,7 +29,8 @@ class DomainLease:
     def release(self) -> None:
         """Free the domain for other runs."""
         if self._fd >= 0:
-            os.utime(self._fd)          # when it was released (see COOL_DOWN_S)
+            os.ftruncate(self._fd, 0)   # when it was released (see COOL_DOWN_S)
+            os.pwrite(self._fd, f"{time.time():.3f}\n".encode(), 0)
             os.close(self._fd)
             self._fd = -1
 
@@ -77,8 +78,16 @@ def _try(domain: int, cool: bool) -> DomainLease | None:
     except BlockingIOError:
         os.close(fd)
         return None
-    if cool and time.time() - os.fstat(fd).st_mtime < COOL_DOWN_S:
+    if cool and time.time() - _released_at(fd) < COOL_DOWN_S:
         os.close(fd)
         return None
     return DomainLease(domain, fd)
 
+
+
+def _released_at(fd: int) -> float:
+    """When the domain was last released [s since the epoch] (0: never, or unreadable)."""
+    try:
+        return float(os.pread(fd, 64, 0).decode() or 0.0)
+    except (ValueError, OSError):
+        return 0.0
