@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -29,8 +30,9 @@ def test_a_held_domain_is_never_given_twice_and_a_released_one_cools_down() -> N
     c.release()
 
 
-def test_with_no_cool_down_the_first_free_domain_is_taken(monkeypatch: pytest.MonkeyPatch
-                                                          ) -> None:
+def test_with_no_cool_down_the_first_free_domain_is_taken(monkeypatch: pytest.MonkeyPatch,
+                                                          tmp_path: Path) -> None:
+    monkeypatch.setattr(domains, "lock_dir", lambda: tmp_path)   # no other test's domains
     monkeypatch.setattr(domains, "COOL_DOWN_S", 0.0)
     a = domains.allocate_domain()
     first = a.domain_id

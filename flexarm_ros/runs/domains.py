@@ -30,7 +30,7 @@ class DomainLease:
         """Free the domain for other runs."""
         if self._fd >= 0:
             os.ftruncate(self._fd, 0)   # when it was released (see COOL_DOWN_S)
-            os.pwrite(self._fd, f"{time.time():.3f}\n".encode(), 0)
+            os.pwrite(self._fd, f"{time.time()!r}\n".encode(), 0)
             os.close(self._fd)
             self._fd = -1
 
@@ -82,7 +82,6 @@ def _try(domain: int, cool: bool) -> DomainLease | None:
         os.close(fd)
         return None
     return DomainLease(domain, fd)
-
 
 
 def _released_at(fd: int) -> float:

@@ -11,8 +11,11 @@ has one, else the wall clock.
 
 from __future__ import annotations
 
+import sys
 import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import Any
 
 from flexarm_ros.bag.recording import STAMPED
@@ -36,8 +39,6 @@ class LiveView:
             raise ConfigError(f"--live {port}: not a port; allowed: 0 (any free one) to 65535")
         self.domain_id, self.host, self.requested_port = domain_id, host, port
         self.port = port
-        self.forwarded: dict[str, int] = {}
-        """Messages sent on to the server, per topic."""
         self._stop = threading.Event()
 
     def __enter__(self) -> LiveView:
@@ -79,11 +80,10 @@ class LiveView:
         return f"ws://{self.host}:{self.port}"
 
     def _forward(self, topic: c.Topic, channel: Any) -> Any:
-        stamped, name = topic.type_name in STAMPED, topic.name
+        stamped = topic.type_name in STAMPED
 
         def forward(data: bytes) -> None:
             channel.log(data, log_time=cdr_stamp_ns(data) if stamped else time.time_ns())
-            self.forwarded[name] = self.forwarded.get(name, 0) + 1
         return forward
 
     def _spin(self) -> None:
@@ -98,26 +98,14 @@ class LiveView:
         self.server.stop()
 
 
-class _Nothing:
-    def __enter__(self) -> None:
-        return None
-
-    def __exit__(self, *exc: object) -> None:
-        return None
-
-
-def serving(port: int | None, domain_id: int) -> LiveView | _Nothing:
-    """A :class:`LiveView` on ``port`` that says where it is on stderr when it starts, or
+@contextmanager
+def serving(port: int | None, domain_id: int) -> Iterator[LiveView | None]:
+    """A :class:`LiveView` on ``port`` that says where it is on stderr once it listens, or
     nothing (``port`` None)."""
     if port is None:
-        return _Nothing()
-
-    class _Said(LiveView):
-        def __enter__(self) -> LiveView:
-            import sys
-
-            view = super().__enter__()
-            print(f"live view: {view.url} (Foxglove: Open connection)", file=sys.stderr,
-                  flush=True)
-            return view
-    return _Said(domain_id, port)
+        yield None
+        return
+    with LiveView(domain_id, port) as view:
+        print(f"live view: {view.url} (Foxglove: Open connection)", file=sys.stderr,
+              flush=True)
+        yield view

@@ -140,6 +140,7 @@ def play(node: Any, spin_once: Callable[[], None], bag: Path, options: ReplayOpt
     clock = (node.create_publisher(c.message_class(c.CLOCK_TOPIC.type_name),
                                    c.CLOCK_TOPIC.name, c.qos_profile(c.CLOCK, keep_all=True))
              if options.clock else None)
+    writers = [*publishers.values(), *([clock] if clock is not None else [])]
     deadline = time.monotonic() + options.wait_s
     while time.monotonic() < deadline and any(
             p.get_subscription_count() == 0 for p in publishers.values()):
@@ -159,14 +160,14 @@ def play(node: Any, spin_once: Callable[[], None], bag: Path, options: ReplayOpt
             last_tick = log
         publishers[topic].publish(data)
         if options.fast and (i + 1) % options.batch == 0:
-            for pub in (*publishers.values(), *([clock] if clock else [])):
+            for pub in writers:
                 pub.wait_for_all_acked(Duration(seconds=10))
             spin_once()
         if (i + 1) % 1000 == 0:
             readers.check(time.monotonic() - start_wall)
             if progress is not None:
                 progress(i + 1, len(messages))
-    for pub in (*publishers.values(), *([clock] if clock else [])):
+    for pub in writers:
         pub.wait_for_all_acked(Duration(seconds=10))
     readers.check(time.monotonic() - start_wall)
     out.sent = len(messages)
