@@ -36,14 +36,16 @@ def _single_threaded() -> Iterator[None]:
 
 def _run(duration: float, *, in_process: bool, realtime: bool = False,
          rate: float | None = None, executor: str = "events",
-         scenario: str = SCENARIO, grouped: bool = False) -> RunResult:
+         scenario: str = SCENARIO, grouped: bool = False,
+         scheduling: dict[str, Any] | None = None) -> RunResult:
     if executor == "single" and not in_process:
         raise ValueError("the SingleThreadedExecutor variant runs in process only")
     with tempfile.TemporaryDirectory() as tmp, (
             _single_threaded() if executor == "single" else contextlib.nullcontext()):
         r = run(RunRequest(load_scenario(scenario), default_config(), Path(tmp),
                            duration_s=duration, in_process=in_process,
-                           grouped=grouped, realtime=realtime, rate_hz=rate))
+                           grouped=grouped, realtime=realtime, rate_hz=rate,
+                           scheduling=scheduling or {}))
     if r.status != 0:
         raise RuntimeError(f"benchmark run failed: {r.reason}")
     return r
@@ -123,23 +125,45 @@ def recorder_writer(repeats: int = 3, duration: float = 30.0) -> list[str]:
             "process in one process only.", ""]
 
 
-def realtime(rates: tuple[float, ...] = (125.0, 200.0, 250.0, 500.0, 1000.0),
-             duration: float = 30.0) -> list[str]:
-    """Deadline misses at several rates, separate processes, wall clock."""
+FIFO = {"rt_priority": 80, "lock_memory": True}
+"""The realtime benchmark's SCHED_FIFO setting (``flexarm run --rt-priority 80
+--lock-memory``)."""
+
+
+def realtime(rates: tuple[float, ...] = (250.0, 500.0, 1000.0),
+             duration: float = 30.0, at_1khz: float = 60.0) -> list[str]:
+    """Deadline misses and the command round trip's distribution at several rates, per
+    layout, with the normal scheduler and with SCHED_FIFO + mlockall (wall clock)."""
+    from flexarm_ros.runs.graph import LOOP_NODES
+
     rows, held = [], []
-    for label, grouped in (("six processes", False), ("two processes (grouped)", True)):
-        best, held_so_far = None, True
-        for rate in rates:
-            r = _run(duration, in_process=False, realtime=True, rate=rate, grouped=grouped)
-            share = r.deadline_misses / max(1, r.steps)
-            rows.append(f"| {label} | {rate:g} | {r.steps} | {r.deadline_misses} | "
-                        f"{share * 100:.3f} % |")
-            held_so_far = held_so_far and share < 1e-3
-            if held_so_far:             # the highest rate that held, as did all below it
-                best = rate
-        held.append(f"{label}: {best:g} Hz" if best else f"{label}: none of the rates tried")
-    return ["## Realtime mode (separate processes, 30 s, scenario zvd_p50_is_appf)", "",
-            "| layout | rate [Hz] | samples | deadline misses | share |",
-            "|---|---|---|---|---|", *rows, "",
+    for label, grouped in (("two processes (grouped)", True), ("six processes", False)):
+        for sched_label, sched in (("normal", {}), ("SCHED_FIFO 80 + mlockall", FIFO)):
+            best, held_so_far = None, True
+            for rate in rates:
+                r = _run(at_1khz if rate >= 1000 else duration, in_process=False,
+                         realtime=True, rate=rate, grouped=grouped,
+                         scheduling={n: sched for n in LOOP_NODES} if sched else {})
+                share = r.deadline_misses / max(1, r.steps)
+                trip, late = r.round_trip_us, r.tick_late_us
+                q = " | ".join(f"{trip.get(k, float('nan')):.0f}"
+                               for k in ("p50", "p99", "p99.9", "max"))
+                rows.append(f"| {label} | {sched_label} | {rate:g} | {r.steps} | "
+                            f"{r.deadline_misses} | {share * 100:.3f} % | {q} | "
+                            f"{late.get('p99', float('nan')):.0f} / "
+                            f"{late.get('max', float('nan')):.0f} |")
+                held_so_far = held_so_far and share < 1e-3
+                if held_so_far:          # the highest rate that held, as did all below it
+                    best = rate
+            held.append(f"{label}, {sched_label}: "
+                        + (f"{best:g} Hz" if best else "none of the rates tried"))
+    return ["## Realtime mode (separate processes, scenario zvd_p50_is_appf)", "",
+            f"{duration:g} s per run ({at_1khz:g} s at 1000 Hz).", "",
+            "| layout | scheduling | rate [Hz] | samples | deadline misses | share | "
+            "round trip p50 [us] | p99 | p99.9 | max | ticks late p99 / max [us] |",
+            "|---|---|---|---|---|---|---|---|---|---|---|", *rows, "",
             f"Highest rate with fewer than 0.1 % missed deadlines: {'; '.join(held)}. A miss "
-            "is a tick at which a command answering the previous sample had not arrived.", ""]
+            "is a tick at which a command answering the previous sample had not arrived. "
+            "The round trip is measured at the plant, from a sample going out to the last "
+            "of its commands coming back; a tick's lateness is how long after its deadline "
+            "the plant's timing thread began it.", ""]

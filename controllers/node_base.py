@@ -30,6 +30,7 @@ from flexarm_ros.ros.params import (
     declare,
     declare_config_file,
 )
+from flexarm_ros.ros.realtime import schedule
 from flexarm_ros.ros.services import serve_trigger
 
 T = TypeVar("T")
@@ -51,6 +52,7 @@ class ControllerNode(Node):
         """The e-stop holds (:meth:`watch_estop`)."""
         self.diagnostics = Diagnostics(self, self.health, lockstep=self.sync.lockstep)
         """``/diagnostics`` once a second; ``rate_hz`` counts what :meth:`send` sends."""
+        schedule(self)
 
     def health(self, last: dict[str, int]) -> Health:
         """This node's report on ``/diagnostics``: rejected inputs and the e-stop; a node

@@ -1,7 +1,8 @@
 """``plant_node``: the FE plant as a ROS 2 node (a thin shell around the model). Topics:
 :mod:`flexarm_ros.ros.plant_topics`, and ``/diagnostics``. :class:`~flexarm_ros.model.
 plant_io.PlantRun` steps: ``lockstep``, once every input of ``inputs`` answered the sample
-(an error after ``command_timeout_s``); ``realtime``, a timer with a watchdog."""
+(an error after ``command_timeout_s``); ``realtime``, a timer with a watchdog. Its process
+is scheduled as :class:`~flexarm_ros.ros.realtime.SchedulingParams` say."""
 
 from __future__ import annotations
 
@@ -13,25 +14,15 @@ from rclpy.task import Future
 
 from flexarm_ros.model.config import load_model_config
 from flexarm_ros.model.plant import Plant, build_plant_model
-from flexarm_ros.model.plant_io import PlantRun, PlantRunParams, run_defaults
-from flexarm_ros.model.schema import same_field, same_spec
-from flexarm_ros.ros.authority import AUTHORITY_DEFAULTS, AuthorityParams
+from flexarm_ros.model.plant_io import PlantRun
 from flexarm_ros.ros.diagnostics import Diagnostics, plant_health
 from flexarm_ros.ros.inputs import RejectionLog, quiet_at_shutdown
 from flexarm_ros.ros.messages import index_of, stamp_ns
-from flexarm_ros.ros.params import EXIT_FAILED, SyncParams, declare, declare_config_file, run_node
-from flexarm_ros.ros.plant_topics import COMMANDS, PlantTopics
+from flexarm_ros.ros.params import EXIT_FAILED, declare, declare_config_file, run_node
+from flexarm_ros.ros.plant_topics import COMMANDS, PlantNodeParams, PlantTopics, node_defaults
+from flexarm_ros.ros.realtime import schedule
 from flexarm_ros.ros.services import serve_trigger
-from flexarm_ros.ros.spin import make_executor, spin_until
-
-
-@dataclasses.dataclass(frozen=True)
-class PlantNodeParams(PlantRunParams):
-    """The plant node's parameters; the model's values come from ``config_file``."""
-
-    expect_subscribers: str = same_spec(SyncParams, "expect_subscribers", "")
-    command_key_file: str = same_field(AuthorityParams, "command_key_file")
-    allowed_commanders: tuple[str, ...] = same_field(AuthorityParams, "allowed_commanders")
+from flexarm_ros.ros.spin import spin_run
 
 
 class PlantNode(Node):
@@ -40,8 +31,7 @@ class PlantNode(Node):
     def __init__(self, **node_kwargs: Any) -> None:
         super().__init__("plant_node", **node_kwargs)
         base = load_model_config(declare_config_file(self))
-        self.params = p = declare(self, PlantNodeParams, {
-            **run_defaults(base.plant), "expect_subscribers": "", **AUTHORITY_DEFAULTS})
+        self.params = p = declare(self, PlantNodeParams, node_defaults(base.plant))
         self.plant = Plant(build_plant_model(dataclasses.replace(
             base, plant=dataclasses.replace(base.plant, rate_hz=p.rate_hz, modes=p.modes))))
         self.plant.warm_up()
@@ -56,6 +46,7 @@ class PlantNode(Node):
         serve_trigger(self, "~/start", lambda: self.start() or "started")
         self.create_timer(0.05 if self.lockstep else 1.0 / p.rate_hz, quiet_at_shutdown(
             self, self._on_watch) if self.lockstep else self._on_tick)
+        schedule(self)
         self.diagnostics = Diagnostics(self, lambda last: plant_health(
             self.run, self.rejections, last), lockstep=self.lockstep)
         self.get_logger().info(f"{p.mode} plant at {p.rate_hz:g} Hz, {self.plant.model.ss.kept} "
@@ -73,30 +64,28 @@ class PlantNode(Node):
 
     def _publish(self) -> None:
         self.diagnostics.count(ns := self._t0_ns + stamp_ns(self.plant.k, self.params.rate_hz))
-        self.topics.publish(ns,
-                            self.plant.sample(), self.run.applied_torque,
+        self.run.sent()
+        self.topics.publish(ns, self.plant.sample(), self.run.applied_torque,
                             self.plant.truth() if self.plant.rig.active else None)
 
     def _on_command(self, name: str, value: float, ns: int) -> None:
-        first_clip, ready = self.run.command(
-            name, value, index_of(ns - self._t0_ns, self.params.rate_hz))
-        if first_clip:
-            self.get_logger().warning(f"{name} command {value:g} beyond the limit "
-                                      f"+-{self.run.inputs.limits[name]:g}: clipped")
+        clip, ready = self.run.command(name, value,
+                                       index_of(ns - self._t0_ns, self.params.rate_hz))
+        if clip:
+            self.get_logger().warning(clip)
         if ready:
             self._step()
 
-    def _on_estop(self, on: bool, changed: bool | None = None) -> None:
-        if self.run.estop(on) if changed is None else changed:
-            self.get_logger().warning(f"e-stop {'engaged: inputs at zero' if on else 'released'}"
-                                      f" at t = {self.plant.time:.3f} s")
+    def _on_estop(self, on: bool) -> None:
+        if said := self.run.estop(on):
+            self.get_logger().warning(said)
 
     def _step(self) -> None:
         going = self.run.step()
-        if self.run.announce_estop:                      # estop_at_s reached: announce it
-            self.run.announce_estop = False
+        if said := self.run.announce_estop:              # estop_at_s reached: announce it
+            self.run.announce_estop = None
             self.topics.publish_estop(True)
-            self._on_estop(True, changed=True)
+            self.get_logger().warning(said)
         if going:
             self._publish()
         else:
@@ -121,29 +110,16 @@ class PlantNode(Node):
                 self.get_logger().warning(f"{name} commands stopped: driven to zero")
             self._step()
 
-    def write_summary(self) -> None:
-        """End the run if it is still going, and write its summary (if asked)."""
+    def write_summary(self) -> str:
+        """End the run if it is still going, write its summary (if asked), and return it
+        in one line."""
         self.run.close(self.rejections.counts, self.params.summary_file)
-
-
-def spin(node: PlantNode) -> int:
-    """Spin until the run is finished (or forever with duration_s = 0)."""
-    (executor := make_executor()).add_node(node)
-    try:
-        spin_until(executor, lambda: node.finished, future=node.done)
-        node.topics.flush()
-    finally:
-        node.write_summary()
-    s = node.run.summary
-    node.get_logger().info(f"finished at step {s.steps} (t = {s.sim_time_s:.3f} s), "
-                           f"{node.rejections.total} rejected, {s.deadline_misses} late, "
-                           f"{s.limit_hits} limited, e-stop {s.estop_at_s}")
-    return s.exit_status
+        return self.run.summary.describe(self.rejections.total)
 
 
 def main(args: list[str] | None = None) -> None:
     """Entry point of ``ros2 run flexarm_ros plant_node``."""
-    run_node("plant_node", PlantNode, spin, args)
+    run_node("plant_node", PlantNode, spin_run, args)
 
 
 if __name__ == "__main__":

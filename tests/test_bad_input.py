@@ -45,6 +45,11 @@ def dup_config(tmp_path: Path) -> Path:
 
 # (id, argv with {file} {dup} {tmp} placeholders, expected text of the line)
 CLI_CASES = [
+    ("rt-priority-without-realtime", ["run", "pd", "--rt-priority", "10", "--bag-dir", "{tmp}"],
+     "--rt-priority and --lock-memory keep a graph to the wall clock; allowed: with --realtime"),
+    ("rt-priority-out-of-range", ["run", "pd", "--realtime", "--rt-priority", "99",
+                                  "--bag-dir", "{tmp}"],
+     "plant_node.rt_priority = 99 is out of range; allowed: >= 0 and <= 98"),
     ("bag-dir-is-a-file", ["run", "pd", "--in-process", "--bag-dir", "{file}"],
      "--bag-dir {file}: is a file; allowed: a folder"),
     ("bag-dir-cannot-be-made", ["run", "pd", "--in-process", "--bag-dir", "/proc/flexarm"],

@@ -202,12 +202,23 @@ def test_realtime_run_reports_deadline_misses(tmp_path: Path) -> None:
     load can miss every 2 ms sample), so the figure itself is the benchmark's, and the
     counting is checked against a known pattern in the Watchdog test below."""
     r = run(RunRequest(load_scenario("pd"), default_config(), tmp_path, duration_s=1.0,
-                       realtime=True))
+                       realtime=True, scheduling={n: {"rt_priority": 10, "lock_memory": True}
+                                                  for n in ("plant_node", "pd_node")}))
     assert r.status == 0, r.reason
     assert r.mode == "realtime" and r.rate_hz == 500.0
     assert r.steps == 500
     assert isinstance(r.deadline_misses, int) and 0 <= r.deadline_misses <= r.steps
     assert r.wall_s == pytest.approx(1.0, abs=0.5)
+    trip = r.round_trip_us            # every sample sent is answered or counted as not
+    assert trip["answered"] + trip["unanswered"] == r.steps
+    assert trip["answered"] > 0 and 0 < trip["p50"] <= trip["p99"] <= trip["p99.9"] <= trip[
+        "max"]
+    assert r.tick_late_us["p50"] >= 0.0      # a tick never begins before its deadline
+    logs = Path(r.bag) / "logs"
+    for node in ("plant_node", "pd_node"):   # as root here: both under SCHED_FIFO
+        assert "scheduling: memory locked; SCHED_FIFO priority 10" in (
+            logs / f"{node}.log").read_text()
+    assert "scheduling" not in (logs / "shaper_node.log").read_text()
 
 
 def test_the_watchdog_counts_each_tick_without_a_fresh_awaited_command() -> None:

@@ -113,9 +113,13 @@ def _ros2_run(package: str, executable: str, *ros_args: str,
 @pytest.mark.timeout(120)
 def test_ros2_run_finds_and_starts_plant_node() -> None:
     result = _ros2_run("flexarm_ros", "plant_node", "-p", "mode:=realtime",
-                       "-p", "duration_s:=0.2")
+                       "-p", "duration_s:=0.2", "-p", "modes:=2", "-p", "cpus:=0",
+                       "-p", "rt_priority:=5")       # 2 and 0 read as integers, taken
     assert result.returncode == 0, result.stderr
-    assert "finished at step 200" in result.stderr + result.stdout
+    out = result.stderr + result.stdout
+    assert "finished at step 200" in out and "2 flexible modes" in out
+    assert "scheduling: on CPUs [0]; SCHED_FIFO priority 5" in out
+    assert "round trip" not in out               # nobody answered: no round trip to give
 
 
 @pytest.mark.timeout(120)
@@ -126,7 +130,10 @@ def test_ros2_run_finds_and_starts_plant_node() -> None:
     ("rate_hz:=50.0", "too low for the second flexible mode"),
     ("expect_subscribers:=/clock", "parameter expect_subscribers: '/clock' is not TOPIC=N; "
      "allowed: N >= 0 subscribers of /flexarm/hub/state, /flexarm/pzt/sensor, /clock"),
-], ids=["negative-rate", "bad-mode", "wrong-type", "rate-too-low", "bad-expected"])
+    ("cpus:=7", "parameter cpus: '7' names CPUs this process cannot use; allowed: some of"),
+    ("rt_priority:=99", "parameter rt_priority is out of range; allowed: >= 0 and <= 98"),
+], ids=["negative-rate", "bad-mode", "wrong-type", "rate-too-low", "bad-expected", "bad-cpus",
+        "bad-priority"])
 def test_bad_parameter_is_one_line_and_exit_2(arg: str, message: str) -> None:
     result = _ros2_run("flexarm_ros", "plant_node", "-p", arg)
     assert result.returncode == 2

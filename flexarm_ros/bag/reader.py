@@ -9,6 +9,7 @@ estimator) come back as NaN, and an empty topic as an empty array.
 
 from __future__ import annotations
 
+import contextlib
 import math
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -23,7 +24,13 @@ from mcap.stream_reader import StreamReader, breakup_chunk
 from numpy.typing import NDArray
 
 from flexarm_ros.ros import contract as c
-from flexarm_ros.ros.cdr import decode_bool, decode_joint_state, decode_string, joint_state_layout
+from flexarm_ros.ros.cdr import (
+    JointStateData,
+    decode_bool,
+    decode_joint_state,
+    decode_string,
+    joint_state_layout,
+)
 from flexarm_ros.ros.messages import MessageError
 
 Array = NDArray[np.float64]
@@ -53,22 +60,28 @@ def mcap_path(bag: Path) -> Path:
     return files[0]
 
 
-def iter_raw(bag: Path, topics: set[str] | None = None
-             ) -> Iterator[tuple[str, str, int, bytes]]:
-    """``(topic, type, log_time_ns, cdr bytes)`` of every message, in file order."""
+def iter_raw(bag: Path, topics: set[str] | None = None, reverse: bool = False,
+             ordered: bool = False) -> Iterator[tuple[str, str, int, bytes]]:
+    """``(topic, type, log_time_ns, cdr bytes)`` of every message, in file order; with
+    ``ordered``, in log-time order (the first message comes without reading the rest of
+    the file); with ``reverse``, in reverse log-time order, from the end."""
     path = mcap_path(bag)
     with open(path, "rb") as f:
         try:
             reader = make_reader(f)
             reader.get_summary()
             stream = reader.iter_messages(topics=list(topics) if topics else None,
-                                          log_time_order=False)
+                                          log_time_order=ordered or reverse,
+                                          reverse=reverse)
             for schema, channel, message in stream:
                 yield channel.topic, schema.name, message.log_time, message.data
             return
         except Exception:   # no summary (a crashed recorder): read the records in order
             f.seek(0)
-        yield from _walk_messages(f, topics)
+        if reverse:
+            yield from reversed(list(_walk_messages(f, topics)))
+        else:
+            yield from _walk_messages(f, topics)
 
 
 def _walk_messages(f: BinaryIO, topics: set[str] | None
@@ -268,42 +281,44 @@ def message_counts(bag: Path) -> dict[str, int]:
 def hub_span_s(bag: Path, rate_hz: float) -> float:
     """From the first to the last hub-state stamp of a bag, plus one period [s] (0 without
     samples): the time a run recorded."""
-    first = last = None
-    for _, _, log_ns, _ in iter_raw(bag, {c.HUB_STATE.name}):
-        first = log_ns if first is None else min(first, log_ns)
-        last = log_ns if last is None else max(last, log_ns)
+    first, last = first_message(bag, c.HUB_STATE.name), first_message(bag, c.HUB_STATE.name,
+                                                                      reverse=True)
     if first is None or last is None:
         return 0.0
-    return (last - first) * 1e-9 + 1.0 / rate_hz
+    return (last[0] - first[0]) * 1e-9 + 1.0 / rate_hz
+
+
+def first_message(bag: Path, topic: str, reverse: bool = False) -> tuple[int, bytes] | None:
+    """``(log_time_ns, cdr bytes)`` of the first message of ``topic`` in log time (the
+    last with ``reverse``), or None; it reads only the chunks it needs."""
+    with contextlib.closing(iter_raw(bag, {topic}, reverse=reverse, ordered=True)) as stream:
+        return next(((log, data) for _, _, log, data in stream), None)
 
 
 def estimator_outcome_fast(bag: Path) -> tuple[list[float], float | None]:
-    """:func:`estimator_outcome` reading only the estimates, and the first reference and
-    hub state (for run summaries). The flag time counts from the shaper's first reference,
-    the run's t = 0 and the time base of its slew (else from the first hub-state sample),
-    as the loop's does, however late the estimator started."""
-    first: int | None = None
-    final: list[float] = []
-    flag_ns: int | None = None
-    reference: int | None = None
-    for topic, _, _, data in iter_raw(bag, {c.ESTIMATES.name, c.HUB_STATE.name,
-                                             c.REFERENCE.name}):
-        if topic == c.REFERENCE.name:
-            if reference is None:
-                reference = decode_joint_state(data).ns
-            continue
-        if topic == c.HUB_STATE.name:
-            if first is None:
-                first = decode_joint_state(data).ns
-            continue
-        msg = decode_joint_state(data)
-        values = dict(zip(msg.name, msg.position, strict=False))
-        final = [values[n] for n in msg.name if n.startswith("mode_")]
-        if flag_ns is None and values.get(c.CONVERGED_ENTRY, 0.0) >= 0.5:
-            flag_ns = msg.ns
-    if not final and flag_ns is None:
+    """:func:`estimator_outcome` for run summaries, reading the least it can: the
+    estimates up to the first with the flag raised, the last one (from the end), and the
+    first reference and hub state. The flag time counts from the shaper's first
+    reference, the run's t = 0 and the time base of its slew (else from the first
+    hub-state sample), as the loop's does, however late the estimator started."""
+    def first(topic: str, reverse: bool = False) -> JointStateData | None:
+        found = first_message(bag, topic, reverse)
+        return decode_joint_state(found[1]) if found is not None else None
+
+    last = first(c.ESTIMATES.name, reverse=True)
+    if last is None:
         return [], None
+    final = [p for n, p in zip(last.name, last.position, strict=False) if n.startswith("mode_")]
+    flag_ns: int | None = None
+    with contextlib.closing(iter_raw(bag, {c.ESTIMATES.name}, ordered=True)) as stream:
+        for _, _, _, data in stream:
+            msg = decode_joint_state(data)
+            if dict(zip(msg.name, msg.position, strict=False)).get(c.CONVERGED_ENTRY,
+                                                                    0.0) >= 0.5:
+                flag_ns = msg.ns
+                break
     if flag_ns is None:
         return final, None
-    origin = reference if reference is not None else first
-    return final, (flag_ns - (origin if origin is not None else flag_ns)) * 1e-9
+    origin = first(c.REFERENCE.name)
+    origin = origin if origin is not None else first(c.HUB_STATE.name)
+    return final, (flag_ns - (origin.ns if origin is not None else flag_ns)) * 1e-9

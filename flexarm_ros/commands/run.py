@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+from typing import Any
 
 from tqdm import tqdm
 
@@ -13,6 +14,7 @@ from flexarm_ros.model.paths import default_bag_root, default_config
 from flexarm_ros.model.schema import UsageError
 from flexarm_ros.ros.authority import NODE_NAME
 from flexarm_ros.runs import orchestrator
+from flexarm_ros.runs.graph import LOOP_NODES
 from flexarm_ros.runs.orchestrator import RunRequest, RunResult
 from flexarm_ros.runs.scenarios import MAX_DURATION_S, load_scenario
 
@@ -58,6 +60,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--live", type=int, nargs="?", const=8765, default=None,
                         metavar="PORT", help="serve the topics to Foxglove on "
                         "ws://127.0.0.1:PORT while the run goes (default port 8765; 0: any)")
+    parser.add_argument("--rt-priority", type=int, default=None, metavar="N",
+                        help="with --realtime: every thread of the loop's processes under "
+                             "SCHED_FIFO at priority N (1-98; the plant's ticker at N+1); "
+                             "where the kernel refuses, each node says so and runs on")
+    parser.add_argument("--lock-memory", action="store_true",
+                        help="with --realtime: mlockall in the loop's processes")
     parser.add_argument("--external-plant", action="store_true",
                         help="a hardware driver replaces plant_node (needs --realtime); "
                              "record for --duration seconds of wall time")
@@ -82,7 +90,19 @@ def request_from(args: argparse.Namespace, scenario_name: str, bag_root: Path,
         external_plant=getattr(args, "external_plant", False),
         command_key=getattr(args, "command_key", None),
         also_allowed=tuple(getattr(args, "allow_commander", ())),
-        estop_at_s=getattr(args, "estop_at", None), live_port=getattr(args, "live", None))
+        estop_at_s=getattr(args, "estop_at", None), live_port=getattr(args, "live", None),
+        scheduling=scheduling_from(args))
+
+
+def scheduling_from(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
+    """``RunRequest.scheduling`` from --rt-priority and --lock-memory: the same for every
+    node of the loop (the recorder keeps the normal scheduler)."""
+    values: dict[str, Any] = {}
+    if getattr(args, "rt_priority", None) is not None:
+        values["rt_priority"] = args.rt_priority
+    if getattr(args, "lock_memory", False):
+        values["lock_memory"] = True
+    return {name: values for name in LOOP_NODES} if values else {}
 
 
 def describe(r: RunResult) -> str:
@@ -104,6 +124,10 @@ def describe(r: RunResult) -> str:
                      f"stamps: {r.stamp_gaps} (largest {r.largest_stamp_gap_s * 1e3:.1f} ms)")
     elif r.mode == "realtime":
         lines.append(f"  deadline misses: {r.deadline_misses} of {r.steps} samples")
+        if (trip := r.round_trip_us) and (late := r.tick_late_us):
+            lines.append("  round trip p50 / p99 / p99.9 / max: " + " / ".join(
+                f"{trip[q]:.0f}" for q in ("p50", "p99", "p99.9", "max")) + " us; ticks "
+                f"late p99 / max: {late['p99']:.0f} / {late['max']:.0f} us")
     if r.rejected:
         lines.append(f"  rejected commands: {r.rejected}")
     lines.append(f"  bag: {r.bag}")

@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from flexarm_ros.model.config import PlantParams
+from flexarm_ros.model.latency import RoundTrip, percentiles_us
 from flexarm_ros.model.plant import Plant
 from flexarm_ros.model.schema import same_spec, spec, spec_default
 
@@ -241,6 +242,22 @@ class PlantSummary:
     """Wall-clock time of sample 0 [s since the epoch] (0: never started)."""
     finished_unix: float = 0.0
     """Wall-clock time the run ended [s since the epoch]."""
+    round_trip_us: dict[str, float] = field(default_factory=dict)
+    """Realtime: from a sample going out to its last awaited command coming back: p50,
+    p99, p99.9, max [us], and the samples answered and not
+    (:class:`~flexarm_ros.model.latency.RoundTrip`)."""
+    tick_late_us: dict[str, float] = field(default_factory=dict)
+    """Realtime: how late the ticks came after their samples' wall-clock times: p50,
+    p99, p99.9, max [us]."""
+
+    def describe(self, rejected: int) -> str:
+        """One line for the log at the end of a run."""
+        trip = self.round_trip_us
+        rt = (f", round trip p50 / p99 / max {trip['p50']:.0f} / {trip['p99']:.0f} / "
+              f"{trip['max']:.0f} us" if trip else "")
+        return (f"finished at step {self.steps} (t = {self.sim_time_s:.3f} s), {rejected} "
+                f"rejected, {self.deadline_misses} late{rt}, {self.limit_hits} limited, "
+                f"e-stop {self.estop_at_s}")
 
     def write(self, path: Path) -> None:
         """Write as JSON, atomically (a reader never sees half a file)."""
@@ -280,8 +297,9 @@ class PlantRun:
                  steps: int | None, mode: str, estop_at_s: float = 0.0) -> None:
         self.plant = plant
         self.estop_at_s = estop_at_s
-        self.announce_estop = False
-        """The e-stop was engaged at ``estop_at_s``: the caller announces it."""
+        self.announce_estop: str | None = None
+        """The e-stop was engaged at ``estop_at_s``: the caller announces it (and logs
+        this)."""
         limits = plant.model.cfg.plant.hub_limits_rad
         rigid = float(plant.model.modes.fe.torque_input @ plant.model.modes.shapes[:, 0])
         self.guard = HubGuard(limits[0], limits[1], 1.0 / rigid**2) if limits else None
@@ -292,6 +310,9 @@ class PlantRun:
                                      "voltage": plant.model.actuator_limit})
         self.gate = LockstepGate(awaited)
         self.watchdog = Watchdog(watchdog_samples, awaited)
+        self.round_trip = RoundTrip(awaited)
+        self._late: list[float] = []
+        self._first_tick = 0.0
         self.steps = steps
         self.lockstep = mode == "lockstep"
         self.started = self.finished = False
@@ -307,29 +328,39 @@ class PlantRun:
         self._start = self._last = time.monotonic()
         self.summary.started_unix = time.time()
 
-    def command(self, name: str, value: float, sample: int) -> tuple[bool, bool]:
-        """A checked command of ``name`` stamped ``sample``. Returns whether it is the
-        first clipped one (to log once), and whether, in lockstep, it completes the
+    def command(self, name: str, value: float, sample: int) -> tuple[str | None, bool]:
+        """A checked command of ``name`` stamped ``sample``. Returns the warning to log
+        if it is the first clipped one, and whether, in lockstep, it completes the
         current step, which the caller then makes with :meth:`step`."""
         first_clip = self.inputs.take(name, value)
+        if not self.lockstep:
+            self.round_trip.answered(name, sample, time.monotonic())
         if not self.estopped:
             self._zeroed.discard(name)          # a command after the e-stop's release
         ready = (self.lockstep and self.started and not self.finished
                  and self.gate.offer(name, sample, self.plant.k, value))
-        return first_clip, ready
+        clip = (f"{name} command {value:g} beyond the limit +-{self.inputs.limits[name]:g}: "
+                "clipped") if first_clip else None
+        return clip, ready
 
-    def estop(self, on: bool) -> bool:
-        """Engage (``on``) or release the e-stop; True if that changed it. Engaged, both
-        inputs are zero from the next step; released, each stays zero until its next
-        command."""
+    def sent(self) -> None:
+        """The current sample went out (realtime: its round trip begins)."""
+        if not self.lockstep:
+            self.round_trip.sent(self.plant.k, time.monotonic())
+
+    def estop(self, on: bool) -> str | None:
+        """Engage (``on``) or release the e-stop; the warning to log if that changed it.
+        Engaged, both inputs are zero from the next step; released, each stays zero
+        until its next command."""
         if on == self.estopped:
-            return False
+            return None
         self.estopped = on
         if on:
             self._zeroed = set(INPUTS)
             if self.summary.estop_at_s is None:
                 self.summary.estop_at_s = self.plant.time
-        return True
+        return (f"e-stop {'engaged: inputs at zero' if on else 'released'} at t = "
+                f"{self.plant.time:.3f} s")
 
     def step(self) -> bool:
         """Hold this step's commands over one period; False once the run is over."""
@@ -353,7 +384,13 @@ class PlantRun:
         return not self.finished
 
     def tick(self) -> list[str]:
-        """Realtime: account for this sample's commands; the inputs just zeroed."""
+        """Realtime: account for this sample's commands; the inputs just zeroed. Also
+        how late the tick is on the grid of the first one, ``first + k dt`` (a tick the
+        timer skipped makes every later one a period later)."""
+        now = time.monotonic()
+        if not self._late:
+            self._first_tick = now
+        self._late.append(now - self._first_tick - self.plant.k * self.plant.model.dt)
         return self.watchdog.tick(self.plant.k, self.inputs)
 
     def timed_out(self, timeout_s: float) -> str | None:
@@ -379,6 +416,8 @@ class PlantRun:
         s.finished_unix = time.time()
         s.step_us = step_statistics(self._walls)
         s.limit_hits = self.guard.limited if self.guard is not None else 0
+        s.round_trip_us = self.round_trip.statistics()
+        s.tick_late_us = percentiles_us(self._late)
 
     def close(self, rejected: dict[str, int], summary_file: str) -> PlantSummary:
         """End the run if it is still going, count the refused commands, and write the

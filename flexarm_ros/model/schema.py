@@ -114,7 +114,8 @@ def field_spec(f: dataclasses.Field) -> Spec:
 T = TypeVar("T")
 
 
-def _type_name(tp: Any) -> str:
+def type_name(tp: Any) -> str:
+    """A type in words for an error message ('a number', 'a string'...)."""
     names = {float: "a number", int: "an integer", bool: "true or false", str: "a string"}
     return names.get(tp, str(tp))
 
@@ -168,7 +169,7 @@ def convert_value(value: Any, tp: Any, where: str, sp: Spec) -> Any:
         if not isinstance(value, (list, tuple)):
             raise ConfigError(
                 f"{where} = {value!r} has the wrong type; allowed: a list of "
-                f"{_type_name(inner)}s, each {sp.allowed()}"
+                f"{type_name(inner)}s, each {sp.allowed()}"
             )
         if len(value) == 0:
             raise ConfigError(f"{where} is an empty list; allowed: at least one value")

@@ -28,6 +28,7 @@ from flexarm_ros.model.schema import (
     scalar_fields,
     spec,
     spec_default,
+    type_name,
 )
 from flexarm_ros.ros import interrupt
 
@@ -70,8 +71,11 @@ def _descriptor(name: str, tp: Any, sp: Spec, read_only: bool = True) -> Any:
     if desc.type in (ParameterType.PARAMETER_DOUBLE, ParameterType.PARAMETER_DOUBLE_ARRAY):
         # -p kp:=60 means 60.0: the type is checked (and ints taken) by convert_value
         desc.dynamic_typing = True
-    else:  # int | str, e.g. modes: 2 or 'all', is passed as a string
+    elif tp is str or _is_union(tp):
+        # int | str (modes: 2 or 'all') is passed as a string, and -p modes:=2 or
+        # -p cpus:=1, which the command line reads as an integer, is taken as one
         desc.type = ParameterType.PARAMETER_STRING
+        desc.dynamic_typing = True
     return desc
 
 
@@ -88,6 +92,8 @@ def from_ros(tp: Any, value: Any) -> Any:
     if _is_union(tp):
         text = str(value)
         return int(text) if text.lstrip("-").isdigit() else text
+    if tp is str and isinstance(value, int) and not isinstance(value, bool):
+        return str(value)
     if typing.get_origin(tp) is tuple:
         return list(value)
     return value
@@ -113,7 +119,8 @@ def declare(node: Any, cls: type[T], defaults: Mapping[str, Any],
         try:
             param = node.declare_parameter(name, _to_ros(tp, defaults[name]), desc)
         except InvalidParameterTypeException:
-            raise ConfigError(f"parameter {name} has the wrong type; allowed: {sp.allowed()}") \
+            what = type_name(tp) if tp in (str, bool) else sp.allowed()
+            raise ConfigError(f"parameter {name} has the wrong type; allowed: {what}") \
                 from None
         except InvalidParameterValueException:
             raise ConfigError(f"parameter {name} is out of range; allowed: {sp.allowed()}") \

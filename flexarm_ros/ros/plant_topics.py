@@ -7,12 +7,22 @@ contract's QoS, and in lockstep ``/clock`` after them; the two command inputs.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from typing import Any
 
+from flexarm_ros.model.config import PlantParams
 from flexarm_ros.model.plant import Sample, Truth
+from flexarm_ros.model.plant_io import PlantRunParams, run_defaults
+from flexarm_ros.model.schema import same_field, same_spec
 from flexarm_ros.ros import contract as c
-from flexarm_ros.ros.authority import check_commanders, load_key, refusal
+from flexarm_ros.ros.authority import (
+    AUTHORITY_DEFAULTS,
+    AuthorityParams,
+    check_commanders,
+    load_key,
+    refusal,
+)
 from flexarm_ros.ros.cdr import (
     JointStateData,
     decode_bool,
@@ -23,10 +33,26 @@ from flexarm_ros.ros.cdr import (
 from flexarm_ros.ros.gate import MatchGate
 from flexarm_ros.ros.inputs import RejectionLog, subscribe_joint_states
 from flexarm_ros.ros.messages import MessageError, entry
+from flexarm_ros.ros.params import SyncParams
 
 COMMANDS = {"torque": (c.TORQUE_COMMAND, c.HUB_JOINT),
             "voltage": (c.ACTUATOR_COMMAND, c.PZT_ACTUATOR)}
 """Input -> (its topic, its entry name)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class PlantNodeParams(PlantRunParams):
+    """The plant node's parameters; the model's values come from ``config_file``."""
+
+    expect_subscribers: str = same_spec(SyncParams, "expect_subscribers", "")
+    command_key_file: str = same_field(AuthorityParams, "command_key_file")
+    allowed_commanders: tuple[str, ...] = same_field(AuthorityParams, "allowed_commanders")
+
+
+def node_defaults(plant: PlantParams) -> dict[str, Any]:
+    """The defaults of :class:`PlantNodeParams`: the configuration's plant section and
+    :func:`~flexarm_ros.model.plant_io.run_defaults`; nobody awaited, no key."""
+    return {**run_defaults(plant), "expect_subscribers": "", **AUTHORITY_DEFAULTS}
 
 
 def subscribe_estop(node: Any, handle: Callable[[bool], None]) -> Any:

@@ -56,3 +56,17 @@ def spin_node(node: Any) -> int:
         if rejected is not None and rejected.total:
             node.get_logger().warning(f"rejected {rejected.total} messages: {rejected.counts}")
     return 0
+
+
+def spin_run(node: Any) -> int:
+    """Spin a node that runs to an end (the plant) until its run is finished, or forever
+    with no end; flush its topics, write its summary, log it, and return its exit
+    status. ``node`` has ``finished``, ``done`` (a Future), ``topics.flush()``,
+    ``write_summary() -> str`` and ``run.summary.exit_status``."""
+    (executor := make_executor()).add_node(node)
+    try:
+        spin_until(executor, lambda: node.finished, future=node.done)
+        node.topics.flush()
+    finally:
+        node.get_logger().info(node.write_summary())
+    return int(node.run.summary.exit_status)

@@ -148,6 +148,10 @@ def node_spec(name: str, params: Mapping[str, Any]) -> NodeSpec:
     return NodeSpec(name, *_MODULES[name], params)
 
 
+LOOP_NODES = ("plant_node", "shaper_node", "pd_node", "rls_node", "ppf_node", "excitation_node")
+"""The nodes in the loop of a sample (all but the recorder): what realtime scheduling is
+for (``RunRequest.scheduling``)."""
+
 CONTAINABLE = ("shaper_node", "pd_node", "rls_node", "ppf_node", "excitation_node",
                "recorder_node")
 """The nodes :mod:`flexarm_ros.runs.container` can host (the plant keeps its own process,

@@ -17,6 +17,7 @@ bag exists.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import time
@@ -29,12 +30,13 @@ from controllers.ppf import build_ppf
 from controllers.shapers import build_shaper
 from flexarm_ros.bag.reader import estimator_outcome_fast, hub_span_s, message_counts
 from flexarm_ros.model.plant import build_plant_model
-from flexarm_ros.model.schema import ConfigError
+from flexarm_ros.model.schema import ConfigError, build
 from flexarm_ros.ros import contract as c
 from flexarm_ros.ros.authority import check_commanders, load_key, new_key_file
+from flexarm_ros.ros.realtime import SchedulingParams
 from flexarm_ros.runs.domains import allocate_domain
 from flexarm_ros.runs.external import ExternalReport
-from flexarm_ros.runs.graph import compose
+from flexarm_ros.runs.graph import LOOP_NODES, compose
 from flexarm_ros.runs.in_process import run_in_process
 from flexarm_ros.runs.live import serving
 from flexarm_ros.runs.processes import child_env, run_processes
@@ -58,6 +60,17 @@ def _validate(cfg: Config, adaptive: bool) -> None:
         raise ConfigError(str(exc)) from None
 
 
+def _check_scheduling(request: RunRequest) -> None:
+    """Each node's scheduling is a valid :class:`SchedulingParams`, for a realtime run."""
+    if request.scheduling and not request.realtime:
+        raise ConfigError("--rt-priority and --lock-memory keep a graph to the wall clock; "
+                          "allowed: with --realtime")
+    for name, values in request.scheduling.items():
+        if name not in LOOP_NODES:
+            raise ConfigError(f"scheduling of {name!r}; allowed: {', '.join(LOOP_NODES)}")
+        build(SchedulingParams, values, f"{name}")
+
+
 def plan(request: RunRequest) -> Plan:
     """Validate the request, then create the bag directory and its ``config.yaml``."""
     sc = request.scenario
@@ -73,6 +86,7 @@ def plan(request: RunRequest) -> Plan:
                           "clock")
     if request.realtime and rate is None:
         rate = REALTIME_DEFAULT_HZ
+    _check_scheduling(request)
     if rate is not None:
         extra = {**extra, "plant": {**extra.get("plant", {}), "rate_hz": float(rate)}}
     cfg = sc.config(request.base_config, extra)
@@ -102,6 +116,8 @@ def plan(request: RunRequest) -> Plan:
                     estop_at_s=request.estop_at_s or 0.0,
                     also_allowed=check_commanders(request.also_allowed)
                     if request.also_allowed else ())
+    nodes = [dataclasses.replace(n, params={**n.params, **request.scheduling[n.name]})
+             if n.name in request.scheduling else n for n in nodes]
     return Plan(cfg, nodes, bag_dir, cfg.plant.rate_hz, duration, summary)
 
 
@@ -148,6 +164,7 @@ def run(request: RunRequest, progress: Progress | None = None) -> RunResult:
     result.rejected = dict(summary.rejected)
     result.deadline_misses = summary.deadline_misses
     result.step_us = dict(summary.step_us)
+    result.round_trip_us, result.tick_late_us = summary.round_trip_us, summary.tick_late_us
     result.estop_at_s, result.limit_hits = summary.estop_at_s, summary.limit_hits
     if result.status == 0 and summary.estop_at_s is not None:
         result.status = 1

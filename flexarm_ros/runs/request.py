@@ -47,6 +47,10 @@ class RunRequest:
     live_port: int | None = None
     """Serve the run's topics on a Foxglove WebSocket on this port (0: any free one;
     :mod:`flexarm_ros.runs.live`); None: no live view."""
+    scheduling: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    """Node name -> its :class:`~flexarm_ros.ros.realtime.SchedulingParams` values
+    (``rt_priority``, ``cpus``, ``lock_memory``): how a realtime run's processes are
+    scheduled. In one process every node shares the orchestrator's."""
     external_plant: bool = False
     """A hardware driver (or any node honouring the contract) replaces plant_node: the
     graph runs in realtime, and the run lasts ``duration_s`` of wall time."""
@@ -76,6 +80,12 @@ class RunResult:
     deadline_misses: int | str = 0
     """Realtime: samples the plant stepped without a fresh command; with a driver, the
     commands that reached the graph's monitor more than a period after their sample."""
+    round_trip_us: dict[str, float] = field(default_factory=dict)
+    """Realtime: from a sample going out to its last command coming back, at the plant:
+    p50, p99, p99.9, max [us], answered, unanswered."""
+    tick_late_us: dict[str, float] = field(default_factory=dict)
+    """Realtime: how late the plant's ticks came after their samples' wall-clock times:
+    p50, p99, p99.9, max [us]."""
     message_counts: dict[str, int] = field(default_factory=dict)
     step_us: dict[str, float] | str = field(default_factory=dict)
     """Lockstep wall time per step: median, p99, max [us] ("unknown" with a driver)."""

@@ -1,0 +1,110 @@
+"""A realtime process's scheduling: ``SCHED_FIFO``, ``mlockall`` and CPU affinity,
+where the machine allows them.
+
+:func:`apply_scheduling` puts every thread of the process (the middleware's receive
+threads included; threads made later inherit it) under ``SCHED_FIFO`` and on the
+chosen CPUs, and locks its memory. Where the kernel refuses, it says so and the
+process runs on as it was. What each setting was worth at 250-1000 Hz is in
+``benchmarks/results.md`` ("Realtime mode").
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import dataclasses
+import os
+import threading
+from dataclasses import dataclass
+from typing import Any
+
+from flexarm_ros.model.schema import ConfigError, spec_default
+from flexarm_ros.ros.params import declare
+
+_MCL_CURRENT, _MCL_FUTURE = 1, 2
+
+
+@dataclass(frozen=True)
+class SchedulingParams:
+    """How a realtime process is scheduled (the plant node's and the controllers')."""
+
+    rt_priority: int = spec_default(
+        0, "1", "SCHED_FIFO priority of every thread of this process, 1-98; 0: the normal "
+        "scheduler", low=0, high=98)
+    cpus: str = spec_default("", "1", "the CPUs this process runs on, e.g. 1, '0,1' or "
+                             "0-1 ('': any)")
+    lock_memory: bool = spec_default(False, "1", "mlockall: keep every page of this "
+                                     "process in RAM (no page fault on a deadline)")
+
+    def validate(self, where: str) -> None:
+        """Refuse CPUs this process may not use."""
+        check_cpus(self.cpus, where=where)
+
+
+SCHEDULING_DEFAULTS = {f.name: f.default for f in dataclasses.fields(SchedulingParams)}
+"""The defaults of :class:`SchedulingParams`: the normal scheduler, any CPU."""
+
+
+def check_cpus(cpus: str, available: set[int] | None = None,
+               where: str = "parameter") -> set[int]:
+    """The CPUs named by ``cpus`` (``1``, ``'0,2-3'``; '' is every CPU this process may
+    use), each one this process may use (``where`` names the setting in an error)."""
+    allowed = available if available is not None else os.sched_getaffinity(0)
+    text = str(cpus).strip()
+    if not text:
+        return set(allowed)
+    out: set[int] = set()
+    for part in text.split(","):
+        low, sep, high = part.strip().partition("-")
+        if not low.isdigit() or (sep and not high.isdigit()):
+            raise ConfigError(f"{where} cpus: {text!r}; allowed: CPU numbers and ranges "
+                              f"such as 1, '0,1' or '0-1', of {sorted(allowed)}")
+        out.update(range(int(low), int(high if sep else low) + 1))
+    if not out or not out <= allowed:
+        raise ConfigError(f"{where} cpus: {text!r} names CPUs this process cannot use; "
+                          f"allowed: some of {sorted(allowed)}")
+    return out
+
+
+def _threads() -> list[int]:
+    try:
+        return [int(t) for t in os.listdir("/proc/self/task")]
+    except OSError:
+        return [threading.get_native_id()]
+
+
+def apply_scheduling(p: SchedulingParams) -> list[str]:
+    """Apply ``p`` to every thread of this process (threads made later inherit it).
+    Returns one line per setting: what holds now, or why it does not."""
+    said: list[str] = []
+    if p.cpus:
+        cpus = check_cpus(p.cpus)
+        try:
+            for tid in _threads():
+                os.sched_setaffinity(tid, cpus)
+            said.append(f"on CPUs {sorted(cpus)}")
+        except OSError as exc:
+            said.append(f"CPU affinity refused ({exc.strerror}): on any CPU")
+    if p.lock_memory:
+        libc = ctypes.CDLL(ctypes.util.find_library("c"), use_errno=True)
+        if libc.mlockall(_MCL_CURRENT | _MCL_FUTURE) == 0:
+            said.append("memory locked")
+        else:
+            said.append(f"mlockall refused ({os.strerror(ctypes.get_errno())}): memory "
+                        "may page")
+    if p.rt_priority:
+        try:
+            for tid in _threads():
+                os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(p.rt_priority))
+            said.append(f"SCHED_FIFO priority {p.rt_priority}")
+        except OSError as exc:
+            said.append(f"SCHED_FIFO refused ({exc.strerror}; it needs root or "
+                        "CAP_SYS_NICE and an rtprio limit): the normal scheduler")
+    return said
+
+
+def schedule(node: Any) -> None:
+    """Declare :class:`SchedulingParams` on ``node`` and apply them to its process,
+    logging what holds."""
+    if said := apply_scheduling(declare(node, SchedulingParams, SCHEDULING_DEFAULTS)):
+        node.get_logger().info("scheduling: " + "; ".join(said))

@@ -1,0 +1,118 @@
+"""The realtime pieces without ROS: the round-trip account, the ticks' lateness, the CPU
+list, and the scheduling, applied or refused (in child processes, so that this one
+keeps its scheduler)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from flexarm_ros.model.latency import KEPT_SAMPLES, RoundTrip, percentiles_us
+from flexarm_ros.model.schema import ConfigError
+from flexarm_ros.ros.realtime import check_cpus
+
+
+def test_the_round_trip_is_the_last_awaited_answer_of_each_sample() -> None:
+    rt = RoundTrip(("torque", "voltage"))
+    rt.sent(0, 10.0)
+    rt.answered("torque", 0, 10.0002)
+    rt.answered("torque", 0, 10.0003)              # a duplicate: still waiting for voltage
+    assert rt.trips_s == []
+    rt.answered("voltage", 0, 10.0007)
+    assert rt.trips_s == pytest.approx([0.0007])
+    rt.answered("voltage", 0, 10.0009)              # sample 0 is closed: ignored
+    rt.answered("torque", 5, 10.001)                # a stamp of no sample sent: ignored
+    rt.sent(1, 10.001)                              # never answered
+    for k in range(2, 2 + KEPT_SAMPLES):
+        rt.sent(k, 10.0 + k * 1e-3)
+    stats = rt.statistics()
+    assert stats["answered"] == 1
+    assert stats["unanswered"] == 1 + KEPT_SAMPLES  # 1 dropped as too old, the rest open
+    assert stats["p50"] == pytest.approx(700.0)
+
+
+def test_percentiles_are_numpys() -> None:
+    x = list(np.random.default_rng(3).exponential(1e-3, 10_001))
+    got = percentiles_us(x)
+    want = np.percentile(np.array(x) * 1e6, [50, 99, 99.9])
+    assert [got["p50"], got["p99"], got["p99.9"]] == pytest.approx(list(want), rel=1e-12)
+    assert got["max"] == pytest.approx(max(x) * 1e6)
+    assert percentiles_us([]) == {}
+
+
+@pytest.mark.parametrize("cpus, want", [("", {0, 1}), ("0", {0}), ("1", {1}), ("0-1", {0, 1}),
+                                        ("0, 1", {0, 1})])
+def test_cpu_lists(cpus: str, want: set[int]) -> None:
+    assert check_cpus(cpus, available={0, 1}) == want
+
+
+@pytest.mark.parametrize("cpus, says", [("2", "'2' names CPUs this process cannot use"),
+                                        ("one", "'one'; allowed: CPU numbers"),
+                                        ("0-", "'0-'; allowed: CPU numbers"),
+                                        ("1-0", "'1-0' names CPUs this process cannot use")])
+def test_bad_cpu_lists_are_one_line(cpus: str, says: str) -> None:
+    with pytest.raises(ConfigError) as err:
+        check_cpus(cpus, available={0, 1})
+    assert str(err.value).startswith(f"parameter cpus: {says}")
+    assert "\n" not in str(err.value) and "allowed" in str(err.value)
+
+
+_APPLY = """
+import os, sys, threading
+from flexarm_ros.ros.realtime import SchedulingParams, apply_scheduling
+if sys.argv[1] == "nobody":
+    os.setgid(65534); os.setuid(65534)
+threading.Thread(target=threading.Event().wait, args=(2,), daemon=True).start()
+print("; ".join(apply_scheduling(SchedulingParams(rt_priority=7, cpus="0",
+                                                  lock_memory=sys.argv[1] == "root"))))
+tids = [int(t) for t in os.listdir("/proc/self/task")]
+print(len(tids), sorted({os.sched_getscheduler(t) for t in tids}),
+      sorted({tuple(os.sched_getaffinity(t)) for t in tids}))
+"""
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="needs root (CI and this machine are)")
+def test_scheduling_applies_to_every_thread_or_says_why_not() -> None:
+    env = {**os.environ, "PYTHONPATH": os.getcwd()}
+    root = subprocess.run([sys.executable, "-c", _APPLY, "root"], capture_output=True,
+                          text=True, timeout=60, env=env)
+    said, threads = root.stdout.splitlines()
+    assert said == "on CPUs [0]; memory locked; SCHED_FIFO priority 7", root.stderr
+    count, policies, cpus = threads.split(" ", 1)[0], *threads.split(" ", 1)[1].split("] ")
+    assert int(count) >= 2 and policies == f"[{os.SCHED_FIFO}" and cpus == "[(0,)]"
+    nobody = subprocess.run([sys.executable, "-c", _APPLY, "nobody"], capture_output=True,
+                            text=True, timeout=60, env=env)
+    said = nobody.stdout.splitlines()[0]
+    assert said.startswith("on CPUs [0]; SCHED_FIFO refused (Operation not permitted"), (
+        nobody.stderr)
+    assert said.endswith("the normal scheduler")
+    assert f"[{os.SCHED_OTHER}]" in nobody.stdout.splitlines()[1]
+
+
+def test_a_ticks_lateness_is_on_the_grid_of_the_first_tick(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """The tick stepping from sample k is due at first + k dt. A fake clock gives ticks
+    late by 0, 0.3, 0.5 and (a tick lost) 1.2 periods."""
+    from flexarm_ros.model import plant_io
+    from flexarm_ros.model.config import load_model_config
+    from flexarm_ros.model.paths import default_config
+    from flexarm_ros.model.plant import Plant, build_plant_model
+
+    plant = Plant(build_plant_model(load_model_config(default_config())))
+    dt = plant.model.dt
+    now = [100.0]
+    monkeypatch.setattr(plant_io.time, "monotonic", lambda: now[0])
+    run = plant_io.PlantRun(plant, ("torque",), 1000, None, "realtime")
+    run.start()
+    for at in (0.7, 2.0, 3.2, 4.9):     # the last comes after the time of a fifth tick
+        now[0] = 100.0 + at * dt
+        run.tick()
+        run.step()
+    run.finish()
+    late = run.summary.tick_late_us
+    assert late["max"] == pytest.approx(1.2 * dt * 1e6)
+    assert late["p50"] == pytest.approx(0.4 * dt * 1e6)      # of 0, 0.3, 0.5, 1.2
