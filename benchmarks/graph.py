@@ -141,9 +141,15 @@ def realtime(rates: tuple[float, ...] = (250.0, 500.0, 1000.0),
         for sched_label, sched in (("normal", {}), ("SCHED_FIFO 80 + mlockall", FIFO)):
             best, held_so_far = None, True
             for rate in rates:
-                r = _run(at_1khz if rate >= 1000 else duration, in_process=False,
-                         realtime=True, rate=rate, grouped=grouped,
-                         scheduling={n: sched for n in LOOP_NODES} if sched else {})
+                try:
+                    r = _run(at_1khz if rate >= 1000 else duration, in_process=False,
+                             realtime=True, rate=rate, grouped=grouped,
+                             scheduling={n: sched for n in LOOP_NODES} if sched else {})
+                except RuntimeError as exc:       # a run that failed is a result too
+                    rows.append(f"| {label} | {sched_label} | {rate:g} | - | - | {exc} "
+                                "| - | - | - | - | - |")
+                    held_so_far = False
+                    continue
                 share = r.deadline_misses / max(1, r.steps)
                 trip, late = r.round_trip_us, r.tick_late_us
                 q = " | ".join(f"{trip.get(k, float('nan')):.0f}"
@@ -165,5 +171,7 @@ def realtime(rates: tuple[float, ...] = (250.0, 500.0, 1000.0),
             f"Highest rate with fewer than 0.1 % missed deadlines: {'; '.join(held)}. A miss "
             "is a tick at which a command answering the previous sample had not arrived. "
             "The round trip is measured at the plant, from a sample going out to the last "
-            "of its commands coming back; a tick's lateness is how long after its deadline "
-            "the plant's timing thread began it.", ""]
+            "of its commands coming back. A tick's lateness is how far the plant's timer "
+            "tick fell behind the grid of the first tick; a tick the timer skipped (it "
+            "came more than a period late) makes every later one a period later, so the "
+            "largest figure is how far the plant's samples fell behind the wall clock.", ""]
