@@ -247,8 +247,8 @@ class PlantSummary:
     p99, p99.9, max [us], and the samples answered and not
     (:class:`~flexarm_ros.model.latency.RoundTrip`)."""
     tick_late_us: dict[str, float] = field(default_factory=dict)
-    """Realtime: how late the ticks came after their samples' wall-clock times: p50,
-    p99, p99.9, max [us]."""
+    """Realtime: how far the timer's ticks fell behind the grid of the first tick (a
+    skipped tick makes every later one a period later): p50, p99, p99.9, max [us]."""
 
     def describe(self, rejected: int) -> str:
         """One line for the log at the end of a run."""

@@ -15,6 +15,7 @@ import ctypes.util
 import dataclasses
 import os
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -66,11 +67,18 @@ def check_cpus(cpus: str, available: set[int] | None = None,
     return out
 
 
-def _threads() -> list[int]:
+def _each_thread(apply: Callable[[int], None]) -> None:
+    """``apply(tid)`` for every thread of this process (one that has just ended is
+    skipped)."""
     try:
-        return [int(t) for t in os.listdir("/proc/self/task")]
+        tids = [int(t) for t in os.listdir("/proc/self/task")]
     except OSError:
-        return [threading.get_native_id()]
+        tids = [threading.get_native_id()]
+    for tid in tids:
+        try:
+            apply(tid)
+        except ProcessLookupError:
+            pass
 
 
 def apply_scheduling(p: SchedulingParams) -> list[str]:
@@ -80,8 +88,7 @@ def apply_scheduling(p: SchedulingParams) -> list[str]:
     if p.cpus:
         cpus = check_cpus(p.cpus)
         try:
-            for tid in _threads():
-                os.sched_setaffinity(tid, cpus)
+            _each_thread(lambda tid: os.sched_setaffinity(tid, cpus))
             said.append(f"on CPUs {sorted(cpus)}")
         except OSError as exc:
             said.append(f"CPU affinity refused ({exc.strerror}): on any CPU")
@@ -94,8 +101,8 @@ def apply_scheduling(p: SchedulingParams) -> list[str]:
                         "may page")
     if p.rt_priority:
         try:
-            for tid in _threads():
-                os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(p.rt_priority))
+            _each_thread(lambda tid: os.sched_setscheduler(tid, os.SCHED_FIFO,
+                                                           os.sched_param(p.rt_priority)))
             said.append(f"SCHED_FIFO priority {p.rt_priority}")
         except OSError as exc:
             said.append(f"SCHED_FIFO refused ({exc.strerror}; it needs root or "
