@@ -172,6 +172,6 @@ def realtime(rates: tuple[float, ...] = (250.0, 500.0, 1000.0),
             "is a tick at which a command answering the previous sample had not arrived. "
             "The round trip is measured at the plant, from a sample going out to the last "
             "of its commands coming back. A tick's lateness is how far the plant's timer "
-            "tick fell behind the grid of the first tick; a tick the timer skipped (it "
+            "tick fell behind the grid of the earliest tick; a tick the timer skipped (it "
             "came more than a period late) makes every later one a period later, so the "
             "largest figure is how far the plant's samples fell behind the wall clock.", ""]

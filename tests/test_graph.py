@@ -213,7 +213,8 @@ def test_realtime_run_reports_deadline_misses(tmp_path: Path) -> None:
     assert trip["answered"] + trip["unanswered"] == r.steps
     assert trip["answered"] > 0 and 0 < trip["p50"] <= trip["p99"] <= trip["p99.9"] <= trip[
         "max"]
-    assert r.tick_late_us["p50"] >= 0.0      # a tick never begins before its deadline
+    late = r.tick_late_us                    # against the earliest tick's grid: >= 0
+    assert 0.0 <= late["p50"] <= late["p99"] <= late["max"]
     logs = Path(r.bag) / "logs"
     for node in ("plant_node", "pd_node"):   # as root here: both under SCHED_FIFO
         assert "scheduling: memory locked; SCHED_FIFO priority 10" in (

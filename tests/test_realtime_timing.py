@@ -93,10 +93,11 @@ def test_scheduling_applies_to_every_thread_or_says_why_not() -> None:
     assert f"[{os.SCHED_OTHER}]" in nobody.stdout.splitlines()[1]
 
 
-def test_a_ticks_lateness_is_on_the_grid_of_the_first_tick(
+def test_a_ticks_lateness_is_on_the_grid_of_the_earliest_tick(
         monkeypatch: pytest.MonkeyPatch) -> None:
-    """The tick stepping from sample k is due at first + k dt. A fake clock gives ticks
-    late by 0, 0.3, 0.5 and (a tick lost) 1.2 periods."""
+    """The tick stepping from sample k is due at t0 + k dt, t0 from the earliest tick.
+    A fake clock gives ticks late by 0, 0.3, 0.5 and (a tick lost) 1.2 periods, and a
+    first tick that is itself late (the grid comes from the second)."""
     from flexarm_ros.model import plant_io
     from flexarm_ros.model.config import load_model_config
     from flexarm_ros.model.paths import default_config
@@ -108,11 +109,11 @@ def test_a_ticks_lateness_is_on_the_grid_of_the_first_tick(
     monkeypatch.setattr(plant_io.time, "monotonic", lambda: now[0])
     run = plant_io.PlantRun(plant, ("torque",), 1000, None, "realtime")
     run.start()
-    for at in (0.7, 2.0, 3.2, 4.9):     # the last comes after the time of a fifth tick
+    for at in (1.0, 1.7, 3.0, 4.2, 5.9):   # the last comes after the time of a sixth
         now[0] = 100.0 + at * dt
         run.tick()
         run.step()
     run.finish()
     late = run.summary.tick_late_us
     assert late["max"] == pytest.approx(1.2 * dt * 1e6)
-    assert late["p50"] == pytest.approx(0.4 * dt * 1e6)      # of 0, 0.3, 0.5, 1.2
+    assert late["p50"] == pytest.approx(0.3 * dt * 1e6)      # of 0.3, 0, 0.3, 0.5, 1.2

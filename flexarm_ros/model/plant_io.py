@@ -247,7 +247,7 @@ class PlantSummary:
     p99, p99.9, max [us], and the samples answered and not
     (:class:`~flexarm_ros.model.latency.RoundTrip`)."""
     tick_late_us: dict[str, float] = field(default_factory=dict)
-    """Realtime: how far the timer's ticks fell behind the grid of the first tick (a
+    """Realtime: how far the timer's ticks fell behind the grid of the earliest tick (a
     skipped tick makes every later one a period later): p50, p99, p99.9, max [us]."""
 
     def describe(self, rejected: int) -> str:
@@ -311,8 +311,7 @@ class PlantRun:
         self.gate = LockstepGate(awaited)
         self.watchdog = Watchdog(watchdog_samples, awaited)
         self.round_trip = RoundTrip(awaited)
-        self._late: list[float] = []
-        self._first_tick = 0.0
+        self._ticks: list[float] = []
         self.steps = steps
         self.lockstep = mode == "lockstep"
         self.started = self.finished = False
@@ -385,12 +384,10 @@ class PlantRun:
 
     def tick(self) -> list[str]:
         """Realtime: account for this sample's commands; the inputs just zeroed. Also
-        how late the tick is on the grid of the first one, ``first + k dt`` (a tick the
-        timer skipped makes every later one a period later)."""
-        now = time.monotonic()
-        if not self._late:
-            self._first_tick = now
-        self._late.append(now - self._first_tick - self.plant.k * self.plant.model.dt)
+        when the tick came against its sample, ``now - k dt``: :meth:`finish` takes
+        the lateness against the earliest tick's grid (a tick the timer skipped makes
+        every later one a period later)."""
+        self._ticks.append(time.monotonic() - self.plant.k * self.plant.model.dt)
         return self.watchdog.tick(self.plant.k, self.inputs)
 
     def timed_out(self, timeout_s: float) -> str | None:
@@ -417,7 +414,7 @@ class PlantRun:
         s.step_us = step_statistics(self._walls)
         s.limit_hits = self.guard.limited if self.guard is not None else 0
         s.round_trip_us = self.round_trip.statistics()
-        s.tick_late_us = percentiles_us(self._late)
+        s.tick_late_us = percentiles_us([t - min(self._ticks) for t in self._ticks])
 
     def close(self, rejected: dict[str, int], summary_file: str) -> PlantSummary:
         """End the run if it is still going, count the refused commands, and write the

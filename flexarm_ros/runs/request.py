@@ -84,7 +84,7 @@ class RunResult:
     """Realtime: from a sample going out to its last command coming back, at the plant:
     p50, p99, p99.9, max [us], answered, unanswered."""
     tick_late_us: dict[str, float] = field(default_factory=dict)
-    """Realtime: how far the plant's timer ticks fell behind the grid of the first tick
+    """Realtime: how far the plant's timer ticks fell behind the grid of the earliest tick
     (a skipped tick makes every later one a period later): p50, p99, p99.9, max [us]."""
     message_counts: dict[str, int] = field(default_factory=dict)
     step_us: dict[str, float] | str = field(default_factory=dict)
