@@ -62,8 +62,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "ws://127.0.0.1:PORT while the run goes (default port 8765; 0: any)")
     parser.add_argument("--rt-priority", type=int, default=None, metavar="N",
                         help="with --realtime: every thread of the loop's processes under "
-                             "SCHED_FIFO at priority N (1-98; the plant's ticker at N+1); "
-                             "where the kernel refuses, each node says so and runs on")
+                             "SCHED_FIFO at priority N (1-98); where the kernel refuses, "
+                             "each node says so and runs on")
     parser.add_argument("--lock-memory", action="store_true",
                         help="with --realtime: mlockall in the loop's processes")
     parser.add_argument("--external-plant", action="store_true",

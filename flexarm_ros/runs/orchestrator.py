@@ -68,7 +68,7 @@ def _check_scheduling(request: RunRequest) -> None:
     for name, values in request.scheduling.items():
         if name not in LOOP_NODES:
             raise ConfigError(f"scheduling of {name!r}; allowed: {', '.join(LOOP_NODES)}")
-        build(SchedulingParams, values, f"{name}")
+        build(SchedulingParams, values, name)
 
 
 def plan(request: RunRequest) -> Plan:
