@@ -29,7 +29,7 @@ def _env(domain: int) -> dict[str, str]:
             "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
 
 
-def fast_replay(repeats: int = 3, duration: float = 30.0) -> list[str]:
+def fast_replay(repeats: int = 5, duration: float = 30.0) -> list[str]:
     """Median wall time of the replay command, with and without the estimator as reader."""
     with tempfile.TemporaryDirectory() as tmp:
         subprocess.run([sys.executable, "-m", "flexarm_ros", "run", "pd_appf", "--duration",

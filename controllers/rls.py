@@ -227,6 +227,10 @@ class RlsEstimator:
         self.validations: list[tuple[float, Validation]] = []
         """Every flag candidate: (time [s], how it stood against its data)."""
         self._scalars = self.state.scalars[0]
+        # plain ndarray views of the fields read every sample: a record's attribute
+        # costs ~2 us (numpy's __getattribute__), an element of a view ~0.1 us
+        self._flag = self.state.scalars["converged"]
+        self._count = self.state.scalars["count"]
         self._settling = 0
         self._scalars.count = denominator_roots(self.theta[-n:], self.constants.omega_r,
                                                    self.state.freqs, self.state.zetas)
@@ -259,7 +263,7 @@ class RlsEstimator:
     @property
     def converged(self) -> bool:
         """The flag of eq. 80 (with the excitation and settling tests)."""
-        return bool(self._scalars.converged)
+        return bool(self._flag[0])
 
     @property
     def converged_at_s(self) -> float | None:
@@ -269,12 +273,12 @@ class RlsEstimator:
     @property
     def frequencies_hz(self) -> Array:
         """Estimated natural frequencies [Hz], ascending."""
-        return self.state.freqs[:int(self._scalars.count)].copy()
+        return self.state.freqs[:int(self._count[0])].copy()
 
     @property
     def damping_ratios(self) -> Array:
         """Estimated damping ratios [1], in the order of :attr:`frequencies_hz`."""
-        return self.state.zetas[:int(self._scalars.count)].copy()
+        return self.state.zetas[:int(self._count[0])].copy()
 
     def warm_up(self) -> None:
         """Load the compiled kernels (a first call costs tens of milliseconds) on

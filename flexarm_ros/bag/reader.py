@@ -23,6 +23,7 @@ from mcap.records import Channel, Chunk, Message, Schema
 from mcap.stream_reader import StreamReader, breakup_chunk
 from numpy.typing import NDArray
 
+from flexarm_ros.bag.indexed import can_read, iter_indexed
 from flexarm_ros.ros import contract as c
 from flexarm_ros.ros.cdr import (
     JointStateData,
@@ -67,16 +68,24 @@ def iter_raw(bag: Path, topics: set[str] | None = None, reverse: bool = False,
     the file); with ``reverse``, in reverse log-time order, from the end."""
     path = mcap_path(bag)
     with open(path, "rb") as f:
+        sent = 0
         try:
             reader = make_reader(f)
-            reader.get_summary()
-            stream = reader.iter_messages(topics=list(topics) if topics else None,
-                                          log_time_order=ordered or reverse,
-                                          reverse=reverse)
-            for schema, channel, message in stream:
-                yield channel.topic, schema.name, message.log_time, message.data
+            summary = reader.get_summary()
+            if ordered and not reverse and can_read(summary):
+                stream: Iterator[tuple[str, str, int, bytes]] = iter_indexed(f, summary, topics)
+            else:
+                stream = ((channel.topic, schema.name, message.log_time, message.data)
+                          for schema, channel, message in reader.iter_messages(
+                              topics=list(topics) if topics else None,
+                              log_time_order=ordered or reverse, reverse=reverse))
+            for item in stream:
+                yield item
+                sent += 1
             return
-        except Exception:   # no summary (a crashed recorder): read the records in order
+        except Exception as exc:    # no summary (a crashed recorder): read in order
+            if sent:                # ... but not again what already went out
+                raise BagError(f"{path}: unreadable after {sent} messages ({exc})") from None
             f.seek(0)
         if reverse:
             yield from reversed(list(_walk_messages(f, topics)))
@@ -261,17 +270,26 @@ def estimator_outcome(run: RunData) -> tuple[list[float], float | None]:
     return final, (float(est.t[up[0]] - run.t0) if up.size else None)
 
 
-def message_counts(bag: Path) -> dict[str, int]:
-    """Messages per topic, from the MCAP summary (or by reading, without one)."""
+def indexed_topics(bag: Path) -> dict[str, tuple[str, int]] | None:
+    """``topic -> (type, messages)`` from the MCAP summary, for topics with messages;
+    None when the file has none (a crashed recorder's), where only reading the records
+    in order can tell."""
     with open(mcap_path(bag), "rb") as f:
         try:
             summary = make_reader(f).get_summary()
         except Exception:
             summary = None
-        if summary is not None and summary.statistics is not None:
-            topics = {cid: ch.topic for cid, ch in summary.channels.items()}
-            return {topics[cid]: n for cid, n in
-                    summary.statistics.channel_message_counts.items() if n}
+        if summary is None or summary.statistics is None:
+            return None
+        counts = summary.statistics.channel_message_counts
+        return {ch.topic: (summary.schemas[ch.schema_id].name, counts[cid])
+                for cid, ch in summary.channels.items() if counts.get(cid)}
+
+
+def message_counts(bag: Path) -> dict[str, int]:
+    """Messages per topic, from the MCAP summary (or by reading, without one)."""
+    if (known := indexed_topics(bag)) is not None:
+        return {topic: n for topic, (_, n) in known.items()}
     counts: dict[str, int] = {}
     for topic, _, _, _ in iter_raw(bag):
         counts[topic] = counts.get(topic, 0) + 1

@@ -65,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
     ex.add_node(node)
     bars: list[tqdm] = []       # made at the first progress report: none for a bad bag
 
-    def progress(done: int, total: int) -> None:
+    def progress(done: int, total: int | None) -> None:
         if not bars:
             bars.append(tqdm(unit="msg", leave=False, total=total))
         bars[0].update(done - bars[0].n)

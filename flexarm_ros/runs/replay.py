@@ -22,12 +22,13 @@ what went out before it; a transient-local one gets the history from the publish
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
+from itertools import islice
 from pathlib import Path
 from typing import Any
 
-from flexarm_ros.bag.reader import BagError, iter_raw
+from flexarm_ros.bag.reader import BagError, first_message, indexed_topics, iter_raw
 from flexarm_ros.ros import contract as c
 from flexarm_ros.ros.cdr import encode_clock
 
@@ -71,28 +72,73 @@ class Playback:
     """Readers that were missing at the start or joined late."""
 
 
-def load_messages(bag: Path, options: ReplayOptions) -> list[tuple[int, str, str, bytes]]:
-    """``(log_ns, topic, type, bytes)`` sorted by log time (stable within a time), cut to
-    ``[start_s, end_s]`` after the bag's first log time."""
+Item = tuple[int, str, str, bytes]
+"""``(log_ns, topic, type, bytes)`` of one message."""
+
+
+@dataclass
+class Playlist:
+    """The messages to play, in log-time order, cut to ``[start_s, end_s]`` after the
+    first log time of the topics chosen."""
+
+    items: Iterable[Item]
+    """Read from the bag as they are played, when it has an index (its MCAP summary)."""
+    first_ns: int
+    """The first log time of the topics chosen (``start_s`` counts from it) [ns]."""
+    types: dict[str, str]
+    """Topic -> message type, of every topic played."""
+    total: int | None
+    """How many there are, where the index tells without reading (for the progress)."""
+
+
+def _cut(items: Iterable[Item], lo: int, hi: int, drop_clock: bool) -> Iterator[Item]:
+    for item in items:
+        if item[0] > hi:
+            return
+        if item[0] >= lo and not (drop_clock and item[1] == c.CLOCK_TOPIC.name):
+            yield item
+
+
+def _ordered(bag: Path, wanted: set[str] | None) -> Iterator[Item]:
+    for topic, type_name, log, data in iter_raw(bag, wanted, ordered=True):
+        yield log, topic, type_name, data
+
+
+def playlist(bag: Path, options: ReplayOptions) -> Playlist:
+    """What :func:`play` sends. A bag with an index is streamed in log-time order, so
+    reading it overlaps the readers' work; one without (a crashed recorder's) is read
+    whole, as far as it is readable, and sorted."""
     wanted = set(options.topics) if options.topics else None
-    items = [(log, topic, type_name, data)
-             for topic, type_name, log, data in iter_raw(bag, wanted)]
-    if wanted:
-        missing = wanted - {t for _, t, _, _ in items}
-        if missing:
-            raise BagError(f"{bag}: no messages on {', '.join(sorted(missing))}")
-    if not items:
+    index = indexed_topics(bag)
+    if index is None:
+        items: Iterable[Item] = sorted(_ordered(bag, wanted), key=lambda m: m[0])
+        types = {m[1]: m[2] for m in items}
+        first = min((m[0] for m in items), default=None)
+        last = max((m[0] for m in items), default=None)
+        total: int | None = None
+    else:
+        types = {t: kind for t, (kind, _) in index.items() if wanted is None or t in wanted}
+        starts = [first_message(bag, t) for t in types]
+        ends = [first_message(bag, t, reverse=True) for t in types]
+        first = min((m[0] for m in starts if m is not None), default=None)
+        last = max((m[0] for m in ends if m is not None), default=None)
+        items = _ordered(bag, wanted)
+        total = sum(index[t][1] for t in types
+                    if not (options.clock and t == c.CLOCK_TOPIC.name))
+    if wanted and (missing := wanted - set(types)):
+        raise BagError(f"{bag}: no messages on {', '.join(sorted(missing))}")
+    if first is None or last is None:
         raise BagError(f"{bag}: no messages to replay")
-    items.sort(key=lambda m: m[0])
-    first, last = items[0][0], items[-1][0]
     lo = first + round(options.start_s * 1e9)
     hi = last if options.end_s is None else first + round(options.end_s * 1e9)
     if lo > last:
         raise BagError(f"--start {options.start_s:g} s is past the bag's end "
                        f"({(last - first) * 1e-9:.3f} s); allowed: 0 to that")
+    if options.start_s > 0 or options.end_s is not None:
+        total = None
     if options.clock:
-        items = [m for m in items if m[1] != c.CLOCK_TOPIC.name]
-    return [m for m in items if lo <= m[0] <= hi]
+        types.pop(c.CLOCK_TOPIC.name, None)
+    return Playlist(_cut(items, lo, hi, options.clock), first, types, total)
 
 
 class _Readers:
@@ -125,18 +171,17 @@ class _Readers:
 
 
 def play(node: Any, spin_once: Callable[[], None], bag: Path, options: ReplayOptions,
-         progress: Callable[[int, int], None] | None = None) -> Playback:
+         progress: Callable[[int, int | None], None] | None = None) -> Playback:
     """Publish the bag's messages from ``node``; return what was done."""
     from rclpy.duration import Duration
 
-    messages = load_messages(bag, options)
+    plan = playlist(bag, options)
     out = Playback()
     publishers: dict[str, Any] = {}
-    for _, topic, type_name, _ in messages:
-        if topic not in publishers:
-            kind = c.BY_NAME[topic].qos if topic in c.BY_NAME else c.SENSOR
-            publishers[topic] = node.create_publisher(c.message_class(type_name), topic,
-                                                      c.qos_profile(kind, keep_all=True))
+    for topic, type_name in plan.types.items():
+        kind = c.BY_NAME[topic].qos if topic in c.BY_NAME else c.SENSOR
+        publishers[topic] = node.create_publisher(c.message_class(type_name), topic,
+                                                  c.qos_profile(kind, keep_all=True))
     clock = (node.create_publisher(c.message_class(c.CLOCK_TOPIC.type_name),
                                    c.CLOCK_TOPIC.name, c.qos_profile(c.CLOCK, keep_all=True))
              if options.clock else None)
@@ -147,30 +192,38 @@ def play(node: Any, spin_once: Callable[[], None], bag: Path, options: ReplayOpt
         spin_once()
     readers = _Readers(node, publishers, out)
     start_wall = time.monotonic()
-    first_log = messages[0][0] if messages else 0
-    last_tick: int | None = None
-    for i, (log, topic, _, data) in enumerate(messages):
-        if not options.fast:
-            due = start_wall + (log - first_log) * 1e-9 / options.rate
-            while time.monotonic() < due:
-                spin_once()
-        if clock is not None and log != last_tick:
-            clock.publish(encode_clock(log))
-            out.clock_ticks += 1
-            last_tick = log
-        publishers[topic].publish(data)
-        if options.fast and (i + 1) % options.batch == 0:
+    first_log: int | None = None
+    last_log: int | None = None
+    stream = iter(plan.items)
+    size = options.batch if options.fast else 1
+    batch = list(islice(stream, size))
+    while batch:
+        for log, topic, _, data in batch:
+            if first_log is None:
+                first_log = log
+            if not options.fast:
+                due = start_wall + (log - first_log) * 1e-9 / options.rate
+                while time.monotonic() < due:
+                    spin_once()
+            if clock is not None and log != last_log:
+                clock.publish(encode_clock(log))
+                out.clock_ticks += 1
+            last_log = log
+            publishers[topic].publish(data)
+        before, out.sent = out.sent, out.sent + len(batch)
+        batch = list(islice(stream, size))      # read while the readers take the last
+        if options.fast:
             for pub in writers:
                 pub.wait_for_all_acked(Duration(seconds=10))
             spin_once()
-        if (i + 1) % 1000 == 0:
+        if out.sent // 1000 > before // 1000:
             readers.check(time.monotonic() - start_wall)
             if progress is not None:
-                progress(i + 1, len(messages))
+                progress(out.sent, plan.total)
     for pub in writers:
         pub.wait_for_all_acked(Duration(seconds=10))
     readers.check(time.monotonic() - start_wall)
-    out.sent = len(messages)
     out.wall_s = time.monotonic() - start_wall
-    out.bag_s = (messages[-1][0] - first_log) * 1e-9 if messages else 0.0
+    out.bag_s = ((last_log - first_log) * 1e-9
+                 if first_log is not None and last_log is not None else 0.0)
     return out
