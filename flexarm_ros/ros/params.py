@@ -31,6 +31,7 @@ from flexarm_ros.model.schema import (
     type_name,
 )
 from flexarm_ros.ros import interrupt
+from flexarm_ros.ros.dds_profile import use_profile
 
 T = TypeVar("T")
 
@@ -224,6 +225,7 @@ def run_nodes(name: str, make: Callable[[], list[Any]],
     interrupt.install()
     try:
         check_params_files(argv)
+        use_profile()               # the graph's discovery and heartbeat settings
         rclpy.init(args=argv)
     except ConfigError as exc:
         print(f"{name}: error: {exc}", file=sys.stderr)

@@ -8,6 +8,7 @@ from typing import Any
 
 from flexarm_ros.model.plant_io import PlantSummary
 from flexarm_ros.ros import interrupt
+from flexarm_ros.ros.dds_profile import use_profile
 from flexarm_ros.runs.external import ExternalReport, ExternalWatch
 from flexarm_ros.runs.request import RunRequest
 from flexarm_ros.runs.support import (
@@ -42,6 +43,7 @@ def _run(p: Plan, request: RunRequest, domain_id: int, progress: Progress | None
     from flexarm_ros.ros.spin import make_executor
 
     ctx = Context()
+    use_profile()       # the graph's discovery and heartbeat settings (graph_dds.xml)
     rclpy.init(context=ctx, domain_id=domain_id)
     made: dict[str, Any] = {}
     try:

@@ -23,6 +23,7 @@ from flexarm_ros.bag.schema import schema_text
 from flexarm_ros.model.schema import ConfigError
 from flexarm_ros.ros import contract as c
 from flexarm_ros.ros.cdr import cdr_stamp_ns
+from flexarm_ros.ros.dds_profile import use_profile
 
 
 class LiveView:
@@ -58,6 +59,7 @@ class LiveView:
                               f"{exc}; allowed: a free port") from None
         self.port = self.server.port
         self._ctx = Context()
+        use_profile()
         rclpy.init(context=self._ctx, domain_id=self.domain_id)
         self._node = Node("flexarm_live", context=self._ctx)
         for topic in c.TOPICS:

@@ -20,6 +20,7 @@ import yaml
 from flexarm_ros.model.plant_io import PlantSummary
 from flexarm_ros.ros import contract as c
 from flexarm_ros.ros import interrupt
+from flexarm_ros.ros.dds_profile import use_profile
 from flexarm_ros.runs.external import ExternalReport, ExternalWatch
 from flexarm_ros.runs.graph import CONTAINABLE, NodeSpec, params_file
 from flexarm_ros.runs.request import RunRequest
@@ -74,6 +75,7 @@ def child_env(domain_id: int, localhost: bool = True) -> dict[str, str]:
         prefixes.append(sys.prefix)
     env["AMENT_PREFIX_PATH"] = os.pathsep.join(prefixes)
     env["PYTHONUNBUFFERED"] = "1"
+    use_profile(env=env)
     return env
 
 
@@ -127,6 +129,7 @@ def _run(p: Plan, request: RunRequest, domain_id: int, progress: Progress | None
     recorder_proc = next(g for g, (nodes, _) in groups.items()
                          if any(n.name == "recorder_node" for n in nodes))
     ctx = Context()
+    use_profile()       # the graph's discovery and heartbeat settings (graph_dds.xml)
     rclpy.init(context=ctx, domain_id=domain_id)
     monitor = Node("flexarm_orchestrator", context=ctx)
     clock = [0.0]
