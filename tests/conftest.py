@@ -2,6 +2,12 @@
 
 from __future__ import annotations
 
+import contextlib
+import os
+import signal
+import time
+import uuid
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -38,3 +44,51 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     """Order the files :data:`LONGEST_FIRST`, the rest as collected (a stable sort)."""
     rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
     items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
+
+
+MARK = "FLEXARM_TEST_SESSION"
+"""Set in this pytest process's environment: every process a test starts inherits it
+(node processes get a copy of the environment), so what outlives the session is found."""
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """Mark this process (each pytest-xdist worker has its own mark)."""
+    os.environ[MARK] = f"{os.getpid()}-{uuid.uuid4().hex}"
+
+
+def _left_behind(mark: str) -> list[tuple[int, str]]:
+    """(pid, command line) of the live processes, other than this one, with ``mark``."""
+    found = []
+    needle = f"{MARK}={mark}".encode()
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit() or int(entry.name) == os.getpid():
+            continue
+        try:
+            if needle not in (entry / "environ").read_bytes().split(b"\0"):
+                continue
+            state = (entry / "stat").read_text().rsplit(")", 1)[1].split()[0]
+            cmd = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode().strip()
+        except (OSError, IndexError):        # ended meanwhile, or not ours to read
+            continue
+        if state != "Z":
+            found.append((int(entry.name), cmd))
+    return found
+
+
+@pytest.fixture(scope="session", autouse=True)
+def no_process_left_behind() -> Iterator[None]:
+    """Every process a test started has ended by the session's end: what is left is
+    killed (so that it does not load the machine under the next tests, the realtime
+    ones above all), and it is an error, named with its command line (under
+    pytest-xdist, at the teardown of the worker's last test)."""
+    yield
+    mark = os.environ[MARK]
+    deadline = time.monotonic() + 5.0       # a process that is still shutting down
+    while (left := _left_behind(mark)) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    for pid, _ in left:
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(pid, signal.SIGKILL)
+    if left:
+        pytest.fail("processes a test started outlived the session (killed): " +
+                    "; ".join(f"pid {pid}: {cmd[:200]}" for pid, cmd in left))

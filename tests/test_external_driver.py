@@ -126,9 +126,20 @@ def test_identify_a_foreign_driver_and_damp_it_with_the_identified_ppf(tmp_path:
     print(f"residual over the last 5 s: PD {pd * 1e3:.2f} mV, PPF {appf * 1e3:.2f} mV; "
           f"flag {flag}, estimates {runs['pd_appf']['estimates_hz']}, lateness "
           f"{runs['pd_appf']['command_lateness_ms']}, steps {runs['pd_appf']['steps']}")
-    assert appf * 10 <= pd
-    assert flag is not None and 0.0 < flag <= 15.0     # counted from the slew's start
-    np.testing.assert_allclose(runs["pd_appf"]["estimates_hz"], FREQS, rtol=1e-2)
+    logs = _log_tails(runs["pd_appf"]["bag"])      # what the nodes said, if it fails
+    assert appf * 10 <= pd, logs
+    assert flag is not None and 0.0 < flag <= 15.0, logs    # counted from the slew's start
+    np.testing.assert_allclose(runs["pd_appf"]["estimates_hz"], FREQS, rtol=1e-2,
+                               err_msg=logs)
+
+
+def _log_tails(bag: str, lines: int = 12) -> str:
+    """The last lines of each node's log of a run (its bag's logs/ folder)."""
+    out = []
+    for log in sorted((Path(bag) / "logs").glob("*.log")):
+        tail = log.read_text(errors="replace").splitlines()[-lines:]
+        out.append(f"--- {log.name}\n" + "\n".join(tail))
+    return "\n".join(out)
 
 
 @pytest.mark.timeout(120)
