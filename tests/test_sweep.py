@@ -174,7 +174,10 @@ def test_a_worker_killed_mid_sweep_loses_and_repeats_no_point(tmp_path: Path,
 
 def test_interrupted_and_resumed_with_the_same_out(tmp_path: Path) -> None:
     out = tmp_path / "out"
-    spec = _spec(tmp_path, duration=15.0, count=10)
+    # 40 points of 60 s: seconds of sweep, so that it cannot end before the Ctrl-C
+    # reaches it (with 15 s points, about a second of sweep, a loaded make test once
+    # saw an empty stderr: most likely it had ended, with nothing to interrupt)
+    spec = _spec(tmp_path, duration=60.0, count=10)
     args = [sys.executable, "-m", "flexarm_ros", "sweep", str(spec), "--workers", "1",
             "--chunk", "1", "--out", str(out), "--json"]
     first = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
@@ -182,11 +185,12 @@ def test_interrupted_and_resumed_with_the_same_out(tmp_path: Path) -> None:
     try:
         _wait_parts(out, first)
         first.send_signal(signal.SIGINT)                         # Ctrl-C
-        _, stderr = first.communicate(timeout=120)
+        stdout, stderr = first.communicate(timeout=120)
     finally:
         if first.poll() is None:
             first.kill()
-    assert "Traceback" not in stderr and "interrupted" in stderr, stderr
+    assert "Traceback" not in stderr and "interrupted" in stderr, (first.returncode, stderr,
+                                                                   stdout[-300:])
     before = sorted(r["index"] for r in _rows(out))
     assert 0 < len(before) < 40 and len(set(before)) == len(before)
     again = subprocess.run(args, capture_output=True, text=True, timeout=600, cwd=REPO)
