@@ -12,6 +12,7 @@ import importlib
 import os
 import sys
 from collections.abc import Sequence
+from typing import NoReturn
 
 from flexarm_ros.model.schema import ConfigError, UsageError
 
@@ -83,5 +84,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_USAGE
 
 
+def entry() -> NoReturn:
+    """The ``flexarm`` executable: :func:`main`, then a quick exit
+    (:func:`flexarm_ros.runs.launch.exit_now`; a program that calls :func:`main`
+    itself keeps its own exit)."""
+    from flexarm_ros.runs.launch import exit_now
+
+    exit_now(main())
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()

@@ -10,8 +10,10 @@ and one line instead of a ``KeyboardInterrupt`` traceback.
 from __future__ import annotations
 
 import importlib
+import os
 import sys
 from collections.abc import Callable
+from typing import NoReturn
 
 from flexarm_ros.ros import interrupt
 
@@ -37,11 +39,47 @@ def start(module: str, args: list[str]) -> int:
     return int(main(args) or 0)
 
 
-def _entry(name: str) -> Callable[[], int]:
-    def entry() -> int:
-        return start(MODULES[name], list(sys.argv))
+def exit_now(status: int) -> NoReturn:
+    """End the process with ``status``, skipping the interpreter's finalisation.
+
+    What a clean exit needs still runs: the output is flushed and the ``atexit``
+    handlers run (logging's, multiprocessing's...). What is skipped is the teardown of
+    every module and of the C++ libraries (Fast DDS, LLVM): 0.17 s of a node process's
+    exit after Ctrl-C, and 0.3-0.4 s of ``flexarm run``'s, measured here, for nothing a
+    process of ours has left to do by then: its ROS context is shut down and its files
+    are closed. A thread that is not a daemon (someone else's, in a process that embeds
+    us) gets the normal exit, which waits for it."""
+    import atexit
+    import threading
+
+    if any(t is not threading.main_thread() and not t.daemon and t.is_alive()
+           for t in threading.enumerate()):
+        sys.exit(status)
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):   # closed, or its reader went away
+            pass
+    atexit._run_exitfuncs()
+    os._exit(status)
+
+
+def _entry(name: str) -> Callable[[], NoReturn]:
+    def entry() -> NoReturn:
+        exit_now(_status(lambda: start(MODULES[name], list(sys.argv))))
     entry.__doc__ = f"Entry point of ``ros2 run flexarm_ros {name}``."
     return entry
+
+
+def _status(run: Callable[[], int]) -> int:
+    """``run()``'s exit status, also where it ends by ``sys.exit``."""
+    try:
+        return int(run() or 0)
+    except SystemExit as exc:
+        if exc.code is None or isinstance(exc.code, int):
+            return int(exc.code or 0)
+        print(exc.code, file=sys.stderr)
+        return 1
 
 
 plant_node = _entry("plant_node")
@@ -57,4 +95,4 @@ if __name__ == "__main__":
     if len(sys.argv) < 2:
         print("usage: python -m flexarm_ros.runs.launch MODULE [ARGS...]", file=sys.stderr)
         sys.exit(2)
-    sys.exit(start(sys.argv[1], sys.argv[1:]))
+    exit_now(_status(lambda: start(sys.argv[1], sys.argv[1:])))
