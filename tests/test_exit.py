@@ -37,3 +37,13 @@ def test_the_quick_exit_keeps_the_status_the_output_and_the_atexit_handlers(
     assert mark.read_text() == "atexit ran"
     if thread == "thread":      # the normal exit: it waited for the thread
         assert Path(f"{mark}.t").read_text() == "thread ended"
+
+
+def test_under_a_profiler_the_normal_exit_lets_it_report(tmp_path: Path) -> None:
+    script = tmp_path / "child.py"
+    script.write_text(CHILD)
+    res = subprocess.run([sys.executable, "-m", "cProfile", str(script),
+                          str(tmp_path / "a.txt"), "none"], capture_output=True, text=True,
+                         timeout=60)
+    assert "function calls" in res.stdout      # cProfile's report, printed at exit
+    assert (tmp_path / "a.txt").read_text() == "atexit ran"

@@ -48,13 +48,15 @@ def exit_now(status: int) -> NoReturn:
     exit after Ctrl-C, and 0.3-0.4 s of ``flexarm run``'s, measured here, for nothing a
     process of ours has left to do by then: its ROS context is shut down and its files
     are closed. A thread that is not a daemon (someone else's, in a process that embeds
-    us) gets the normal exit, which waits for it."""
+    us) gets the normal exit, which waits for it, and so does a process under a profiler
+    or a debugger (``python -m cProfile``, pyinstrument), which reports at that exit."""
     import atexit
     import threading
 
-    if any(t is not threading.main_thread() and not t.daemon and t.is_alive()
-           for t in threading.enumerate()):
-        sys.exit(status)
+    if sys.getprofile() is not None or sys.gettrace() is not None or any(
+            t is not threading.main_thread() and not t.daemon and t.is_alive()
+            for t in threading.enumerate()):
+        sys.exit(status)        # a profiler or debugger reports at the normal exit
     for stream in (sys.stdout, sys.stderr):
         try:
             stream.flush()
