@@ -234,7 +234,7 @@ def _wait_for_progress(proc: subprocess.Popen[str], tmp: Path, nbytes: int,
     """Wait until the run's bag holds at least ``nbytes`` (a few chunks)."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
-        assert proc.poll() is None, proc.communicate()[1][-2000:]
+        assert proc.poll() is None, [s[-2000:] for s in proc.communicate()]
         files = list(tmp.glob("*/*.mcap"))
         if files and files[0].stat().st_size >= nbytes:
             return files[0].parent

@@ -174,10 +174,12 @@ def test_a_worker_killed_mid_sweep_loses_and_repeats_no_point(tmp_path: Path,
 
 def test_interrupted_and_resumed_with_the_same_out(tmp_path: Path) -> None:
     out = tmp_path / "out"
-    # 40 points of 60 s: seconds of sweep, so that it cannot end before the Ctrl-C
-    # reaches it (with 15 s points, about a second of sweep, a loaded make test once
-    # saw an empty stderr: most likely it had ended, with nothing to interrupt)
-    spec = _spec(tmp_path, duration=60.0, count=10)
+    # 400 points of 30 s, some 8 s of sweep: the first part is written after a second
+    # of it, so that the sweep cannot end before the Ctrl-C reaches it. With 40 points
+    # (15 s, then 60 s) it did end first in two loaded make tests: exit 0, its summary on
+    # stdout, no "interrupted" line.
+    spec = _spec(tmp_path, duration=30.0, count=100)
+    total = 400
     args = [sys.executable, "-m", "flexarm_ros", "sweep", str(spec), "--workers", "1",
             "--chunk", "1", "--out", str(out), "--json"]
     first = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
@@ -192,13 +194,13 @@ def test_interrupted_and_resumed_with_the_same_out(tmp_path: Path) -> None:
     assert "Traceback" not in stderr and "interrupted" in stderr, (first.returncode, stderr,
                                                                    stdout[-300:])
     before = sorted(r["index"] for r in _rows(out))
-    assert 0 < len(before) < 40 and len(set(before)) == len(before)
+    assert 0 < len(before) < total and len(set(before)) == len(before)
     again = subprocess.run(args, capture_output=True, text=True, timeout=600, cwd=REPO)
     assert again.returncode == 0, again.stderr
     summary = json.loads(again.stdout)
     assert summary["done_before"] == len(before)
-    assert summary["run_now"] == 40 - len(before)
-    assert sorted(r["index"] for r in _rows(out)) == list(range(40))
+    assert summary["run_now"] == total - len(before)
+    assert sorted(r["index"] for r in _rows(out)) == list(range(total))
 
 
 @pytest.mark.parametrize("text, message", [
