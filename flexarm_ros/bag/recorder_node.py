@@ -22,6 +22,7 @@ from flexarm_ros.model.schema import ConfigError, same_field, spec
 from flexarm_ros.ros import contract as c
 from flexarm_ros.ros.authority import AUTHORITY_DEFAULTS, AuthorityParams
 from flexarm_ros.ros.diagnostics import Diagnostics
+from flexarm_ros.ros.gate import wait_for_driver
 from flexarm_ros.ros.params import declare, run_node
 from flexarm_ros.ros.services import serve_trigger
 from flexarm_ros.ros.spin import make_executor, spin_until
@@ -64,7 +65,6 @@ class RecorderNode(Node):
                 f"cannot write a bag in {directory}: {exc.strerror or exc}")
             raise ConfigError(f"parameter bag_dir: {why}") from None
         self.writer = self.recording.writer
-        # Subscribe once spun (the EventsExecutor can miss what arrives before).
         self._subscribed, self._subscribe_timer = False, self.create_timer(0.001, self._subscribe)
         serve_trigger(self, "~/finish", lambda: self.request_finish() or "draining")
         if p.wait_start:
@@ -86,7 +86,7 @@ class RecorderNode(Node):
         return self.recording.error
 
     def _subscribe(self) -> None:
-        self._subscribe_timer.cancel()
+        self._subscribe_timer.cancel()  # subscribed once spun (the EventsExecutor misses earlier)
         if self._subscribed:            # a tick already queued when the timer was cancelled
             return
         self._subscribed = True
@@ -104,8 +104,8 @@ class RecorderNode(Node):
         self.recording.drain()
 
     def _start(self) -> str:
-        self.recording.open_window()     # a driver's samples: from now, by their stamps
-        return "recording"
+        wait_for_driver(self)            # its samples can come in: the window opens
+        return self.recording.open_window() or "recording"  # from now, by their stamps
 
     def _poll(self) -> None:
         was_closed, had_error = self.recording.closed, self.recording.error

@@ -63,3 +63,21 @@ class MatchGate:
                 "publishing without all subscribers: " + "; ".join(
                     f"{pub.topic_name} matched {pub.get_subscription_count()} of {n}"
                     for pub, n in missing) + f" after {self._timeout_s:g} s")
+
+
+def wait_for_driver(node: Any, timeout_s: float = MATCH_TIMEOUT_S) -> bool:
+    """Wait until ``node``'s subscriptions to the hub state and the sensor voltage have
+    matched a publisher (a driver's): the orchestrator seeing every endpoint does not
+    mean that this process's readers have matched them, and a recorder that opened its
+    window before lost the first 0.7-1.4 s of a driver that keeps Fast DDS's 3 s
+    announcements. Return whether they did within ``timeout_s``."""
+    from flexarm_ros.ros.contract import HUB_STATE, PZT_SENSOR_TOPIC
+
+    wanted = (HUB_STATE.name, PZT_SENSOR_TOPIC.name)
+    subscriptions = [s for s in node.subscriptions if s.topic_name in wanted]
+    deadline = time.monotonic() + timeout_s
+    while any(s.get_publisher_count() == 0 for s in subscriptions):
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.001)     # matching happens in the middleware's threads
+    return True
