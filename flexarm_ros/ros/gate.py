@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 from flexarm_ros.model.schema import ConfigError
@@ -54,9 +54,8 @@ class MatchGate:
         after the first call). After ``timeout_s`` it warns and goes on."""
         if not self._pending:
             return
-        start = time.monotonic()
-        while (missing := self._missing()) and time.monotonic() - start < self._timeout_s:
-            time.sleep(0.001)     # matching happens in the middleware's threads
+        wait_until(lambda: not self._missing(), self._timeout_s)
+        missing = self._missing()
         self._pending = []
         if missing:
             self._node.get_logger().warning(
@@ -75,9 +74,16 @@ def wait_for_driver(node: Any, timeout_s: float = MATCH_TIMEOUT_S) -> bool:
 
     wanted = (HUB_STATE.name, PZT_SENSOR_TOPIC.name)
     subscriptions = [s for s in node.subscriptions if s.topic_name in wanted]
+    return wait_until(lambda: all(s.get_publisher_count() > 0 for s in subscriptions),
+                      timeout_s)
+
+
+def wait_until(done: Callable[[], bool], timeout_s: float) -> bool:
+    """Poll ``done`` every millisecond (matching happens in the middleware's threads)
+    until it holds or ``timeout_s`` has passed; return whether it holds."""
     deadline = time.monotonic() + timeout_s
-    while any(s.get_publisher_count() == 0 for s in subscriptions):
+    while not done():
         if time.monotonic() > deadline:
             return False
-        time.sleep(0.001)     # matching happens in the middleware's threads
+        time.sleep(0.001)
     return True

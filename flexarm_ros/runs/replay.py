@@ -83,8 +83,6 @@ class Playlist:
 
     items: Iterable[Item]
     """Read from the bag as they are played, when it has an index (its MCAP summary)."""
-    first_ns: int
-    """The first log time of the topics chosen (``start_s`` counts from it) [ns]."""
     types: dict[str, str]
     """Topic -> message type, of every topic played."""
     total: int | None
@@ -138,7 +136,7 @@ def playlist(bag: Path, options: ReplayOptions) -> Playlist:
         total = None
     if options.clock:
         types.pop(c.CLOCK_TOPIC.name, None)
-    return Playlist(_cut(items, lo, hi, options.clock), first, types, total)
+    return Playlist(_cut(items, lo, hi, options.clock), types, total)
 
 
 class _Readers:
