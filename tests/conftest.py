@@ -52,8 +52,23 @@ MARK = "FLEXARM_TEST_SESSION"
 
 
 def pytest_configure(config: pytest.Config) -> None:
-    """Mark this process (each pytest-xdist worker has its own mark)."""
+    """Mark this process (each pytest-xdist worker has its own mark), and give the
+    processes the tests start the Ctrl-C of a terminal (:func:`_take_ctrl_c`)."""
     os.environ[MARK] = f"{os.getpid()}-{uuid.uuid4().hex}"
+    _take_ctrl_c()
+
+
+def _take_ctrl_c() -> None:
+    """Undo an inherited "ignore SIGINT" in this process, and so in its children.
+
+    A command started in the background by a shell script (``make test &``, ``nohup``
+    in some shells) starts with SIGINT ignored, and every process below inherits it:
+    Python then installs no ``KeyboardInterrupt`` handler, and a ``flexarm sweep`` a
+    test interrupts with SIGINT runs on to its end (seen in every full run started
+    that way). The tests stand for a user at a terminal, so their processes start with
+    the default handler; a handler set here is reset to the default by ``exec``."""
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def _left_behind(mark: str) -> list[tuple[int, str]]:
