@@ -175,9 +175,9 @@ def test_a_worker_killed_mid_sweep_loses_and_repeats_no_point(tmp_path: Path,
 def test_interrupted_and_resumed_with_the_same_out(tmp_path: Path) -> None:
     out = tmp_path / "out"
     # 400 points of 30 s, some 8 s of sweep, so that it cannot end before the Ctrl-C
-    # reaches it. (In three make tests of one stop the sweep ran on to its end after the
-    # Ctrl-C, exit 0, also once with these 400 points, 17 s; alone it never did. The
-    # cause is not known; the message below shows the status and the output.)
+    # reaches it. (A make test started as a script's background job ran the sweep on to
+    # its end after the Ctrl-C: SIGINT was ignored from the start, see conftest's
+    # _take_ctrl_c.)
     spec = _spec(tmp_path, duration=30.0, count=100)
     total = 400
     args = [sys.executable, "-m", "flexarm_ros", "sweep", str(spec), "--workers", "1",
