@@ -14,6 +14,7 @@ import pytest
 
 from flexarm_ros.model.config import ModelConfig, load_model_config
 from flexarm_ros.model.modal import Modes, build_modes
+from flexarm_ros.runs.forked import close_shared
 
 REPO = Path(__file__).resolve().parents[1]
 PAPER_YAML = REPO / "config" / "paper.yaml"
@@ -97,6 +98,7 @@ def no_process_left_behind() -> Iterator[None]:
     ones above all), and it is an error, named with its command line (under
     pytest-xdist, at the teardown of the worker's last test)."""
     yield
+    close_shared()      # the zygote of the runs made in this process serves until exit
     mark = os.environ[MARK]
     deadline = time.monotonic() + 5.0       # a process that is still shutting down
     while (left := _left_behind(mark)) and time.monotonic() < deadline:

@@ -204,22 +204,32 @@ def test_realtime_watchdog_zeroes_the_inputs_within_two_samples() -> None:
 # --- separate processes ---------------------------------------------------------------
 
 def _children(pid: int) -> dict[str, int]:
-    """Module name -> pid of the node processes started by ``pid``."""
-    out = {}
+    """Module name -> pid of the node processes the run ``pid`` started: its children,
+    or its zygote's (whose process title is the same command line, with spaces)."""
+    table = {}
     for entry in Path("/proc").iterdir():
         if not entry.name.isdigit():
             continue
         try:
             stat = (entry / "stat").read_text()
-            cmd = (entry / "cmdline").read_bytes().split(b"\0")
+            argv = (entry / "cmdline").read_bytes().replace(b"\0", b" ").split()
         except OSError:
             continue
-        ppid = int(stat.rsplit(")", 1)[1].split()[1])
-        if ppid == pid and b"-m" in cmd:      # python -m flexarm_ros.runs.launch MODULE
-            module = cmd[cmd.index(b"-m") + 1]
-            if module == b"flexarm_ros.runs.launch":
-                module = cmd[cmd.index(b"-m") + 2]
-            out[module.decode().rsplit(".", 1)[-1]] = int(entry.name)
+        table[int(entry.name)] = (int(stat.rsplit(")", 1)[1].split()[1]), argv)
+
+    def descends(p: int) -> bool:
+        for _ in range(8):
+            p = table.get(p, (0, []))[0]
+            if p == pid:
+                return True
+        return False
+
+    out = {}
+    launch = b"flexarm_ros.runs.launch"     # python -m flexarm_ros.runs.launch MODULE
+    for p, (_, argv) in table.items():
+        if launch in argv[:-1] and descends(p):
+            module = argv[argv.index(launch) + 1]
+            out[module.decode().rsplit(".", 1)[-1]] = p
     return out
 
 

@@ -19,6 +19,7 @@ from flexarm_ros.model.paths import default_config
 from flexarm_ros.ros import contract as c
 from flexarm_ros.runs.closed_loop import run_closed_loop
 from flexarm_ros.runs.domains import allocate_domain
+from flexarm_ros.runs.forked import SWITCH
 from flexarm_ros.runs.orchestrator import RunRequest, RunResult, child_env, run
 from flexarm_ros.runs.scenarios import load_scenario
 
@@ -37,10 +38,15 @@ def _run(tmp: Path, scenario: str, *, in_process: bool, duration: float = SHORT_
 
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory: pytest.TempPathFactory) -> dict[str, RunResult]:
-    """zv_p50_is_appf for 2 s (the flag rises at ~1.17 s) in the three layouts, and twice
-    in process for the determinism check."""
+    """zv_p50_is_appf for 2 s (the flag rises at ~1.17 s) in the three layouts (the nodes
+    of the two with processes forked from the zygote), with processes started by exec,
+    and twice in process for the determinism check."""
     tmp = tmp_path_factory.mktemp("bags")
+    with pytest.MonkeyPatch.context() as mp:        # every node started with exec
+        mp.setenv(SWITCH, "0")
+        exec_run = _run(tmp, "zv_p50_is_appf", in_process=False, run_id="exec")
     return {
+        "exec": exec_run,
         "processes": _run(tmp, "zv_p50_is_appf", in_process=False, run_id="processes"),
         "grouped": _run(tmp, "zv_p50_is_appf", in_process=False, grouped=True,
                         run_id="grouped"),
@@ -139,7 +145,7 @@ def test_lockstep_is_deterministic(recorded: dict[str, RunResult]) -> None:
 
 
 @pytest.mark.timeout(300)
-@pytest.mark.parametrize("layout", ["processes", "grouped", "in_process"])
+@pytest.mark.parametrize("layout", ["processes", "grouped", "in_process", "exec"])
 def test_graph_equals_the_ros_free_loop_step_for_step(recorded: dict[str, RunResult],
                                                       layout: str) -> None:
     cfg = load_scenario("zv_p50_is_appf").config(default_config())

@@ -63,9 +63,24 @@ def build_parser(argv: Sequence[str] = ()) -> argparse.ArgumentParser:
     return parser
 
 
+FORKING = ("run", "suite")
+"""The commands that start node processes, from a zygote (:mod:`flexarm_ros.runs.forked`)."""
+
+
+def _prestart_zygote(argv: list[str]) -> None:
+    """Start the node zygote before the command's own imports, so that the two overlap,
+    when the command will start node processes."""
+    chosen = next((a for a in argv if not a.startswith("-")), None)
+    if chosen in FORKING and not {"--in-process", "-h", "--help"} & set(argv):
+        from flexarm_ros.runs.forked import prestart
+
+        prestart()
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``flexarm``; return the exit status."""
     argv = list(sys.argv[1:] if argv is None else argv)
+    _prestart_zygote(argv)
     args = build_parser(argv).parse_args(argv)
     try:
         return int(args._run(args))

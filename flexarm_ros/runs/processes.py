@@ -9,11 +9,11 @@ from __future__ import annotations
 
 import os
 import signal
-import subprocess
 import sys
 import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
+from typing import Any
 
 import yaml
 
@@ -22,6 +22,7 @@ from flexarm_ros.ros import contract as c
 from flexarm_ros.ros import interrupt
 from flexarm_ros.ros.dds_profile import use_profile
 from flexarm_ros.runs.external import ExternalReport, ExternalWatch
+from flexarm_ros.runs.forked import Launcher, ZygoteError
 from flexarm_ros.runs.graph import CONTAINABLE, NodeSpec, params_file
 from flexarm_ros.runs.request import RunRequest
 from flexarm_ros.runs.support import (
@@ -39,6 +40,9 @@ from flexarm_ros.runs.support import (
     watch_external,
 )
 
+Process = Any
+"""A node process: a ``subprocess.Popen`` or a :class:`~.forked.ForkedProcess`."""
+
 
 def _describe_exit(code: int) -> str:
     if code < 0:
@@ -49,7 +53,7 @@ def _describe_exit(code: int) -> str:
     return f"exit status {code}"
 
 
-def _stop(procs: Mapping[str, subprocess.Popen[bytes]], order: list[str]) -> None:
+def _stop(procs: Mapping[str, Process], order: list[str]) -> None:
     """SIGINT, then SIGTERM, then SIGKILL, each after a grace period."""
     for sig, grace in ((signal.SIGINT, GRACE_S), (signal.SIGTERM, GRACE_S),
                        (signal.SIGKILL, GRACE_S)):
@@ -122,16 +126,21 @@ def _run(p: Plan, request: RunRequest, domain_id: int, progress: Progress | None
     logs = p.bag_dir / "logs"
     logs.mkdir(exist_ok=True)
     env = child_env(domain_id, localhost=not request.external_plant)
-    procs: dict[str, subprocess.Popen[bytes]] = {}
-    handles = []
+    procs: dict[str, Process] = {}
     groups = _process_groups(p.nodes, request.grouped, p.bag_dir)
+    modules = {n.module for n in p.nodes} | {command[3] for _, command in groups.values()}
+    launcher = Launcher(sorted(modules), env, logs)     # its imports overlap ours
     order = list(groups)
     recorder_proc = next(g for g, (nodes, _) in groups.items()
                          if any(n.name == "recorder_node" for n in nodes))
     ctx = Context()
     use_profile()       # the graph's discovery and heartbeat settings (graph_dds.xml)
-    rclpy.init(context=ctx, domain_id=domain_id)
-    monitor = Node("flexarm_orchestrator", context=ctx)
+    try:
+        rclpy.init(context=ctx, domain_id=domain_id)
+        monitor = Node("flexarm_orchestrator", context=ctx)
+    except BaseException:
+        launcher.close()
+        raise
     clock = [0.0]
 
     def follow_clock() -> None:
@@ -174,10 +183,10 @@ def _run(p: Plan, request: RunRequest, domain_id: int, progress: Progress | None
 
     try:
         for name, (_, command) in groups.items():
-            log = open(logs / f"{name}.log", "wb")
-            handles.append(log)
-            procs[name] = subprocess.Popen(command, env=env, stdout=log,
-                                           stderr=subprocess.STDOUT, start_new_session=True)
+            try:
+                procs[name] = launcher.start(name, command)
+            except ZygoteError as exc:
+                raise RunError(f"cannot start {name}", str(exc)) from None
         watch = ExternalWatch(monitor, p.rate_hz) if request.external_plant else None
         wait_for_graph(monitor, spin_once, p.nodes, request.realtime,
                        request.discovery_timeout_s, alive,
@@ -219,8 +228,7 @@ def _run(p: Plan, request: RunRequest, domain_id: int, progress: Progress | None
     finally:
         _stop(procs, [n for n in order if n != recorder_proc and n in procs])
         _stop(procs, [recorder_proc] if recorder_proc in procs else [])
-        for h in handles:
-            h.close()
+        launcher.close()
         monitor.destroy_node()
         ctx.try_shutdown()
 

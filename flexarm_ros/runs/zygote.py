@@ -1,0 +1,189 @@
+"""The zygote: one process that imports what the nodes need once, then forks each node.
+
+A node process started with ``exec`` spends most of its start-up importing numpy, scipy,
+numba and rclpy and loading its compiled kernels: six of them, on two cores, 2.2 s
+before the first could spin (measured here). ``python -m flexarm_ros.runs.zygote``
+imports what the nodes import (:data:`BASE`), loads every kernel, freezes its heap, and
+then serves the orchestrator (:mod:`flexarm_ros.runs.forked`) on its standard input
+and output, one JSON object per line:
+
+- ``{"preload": [MODULE, ...]}`` imports a run's other node modules, answered with
+  ``{"ready": PID}`` (or ``{"error": "..."}``);
+- a request ``{"module", "argv", "env", "log", "cwd", "title"}`` forks a child that
+  becomes the node exactly as ``python -m flexarm_ros.runs.launch MODULE ARGV...``
+  would: in a session of its own, with ``env`` as its environment, its output in
+  ``log``, its process title ``title``. The answer is ``{"pid": N}``, or
+  ``{"error": "..."}``;
+- when a child ends, ``{"exit": PID, "status": S}`` (``S`` as ``Popen.returncode``:
+  negative for a signal).
+
+When its standard input closes (the orchestrator ended, even if killed), it sends
+SIGTERM to the children still running and exits.
+
+Fork safety: the zygote makes no ROS context, no participant and no thread of its own.
+The only threads it has are LTTng-UST's (the tracer linked into the ROS libraries),
+and the fork is wrapped in LTTng-UST's own fork hooks (:func:`_lttng_fork_hooks`), as
+its ``liblttng-ust-fork`` would do.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import gc
+import importlib
+import json
+import os
+import selectors
+import signal
+import sys
+from typing import Any
+
+from setproctitle import setproctitle
+
+LOG_FLAGS = os.O_WRONLY | os.O_CREAT | os.O_TRUNC
+
+
+def _lttng_fork_hooks() -> None:
+    """Register LTTng-UST's ``ust_before_fork``/``ust_after_fork_*`` around ``os.fork``
+    when the library is loaded (its listener threads hold its locks at times; forking
+    then would leave a child that deadlocks at its first tracepoint registration)."""
+    with open("/proc/self/maps") as maps:
+        paths = {ln.split()[-1] for ln in maps if "liblttng-ust-" in ln
+                 and "tracepoint" not in ln and "/" in ln}
+    if not paths:
+        return
+    lib = ctypes.CDLL(min(paths), mode=os.RTLD_NOLOAD)
+    saved = ctypes.create_string_buffer(128)                # a sigset_t
+    os.register_at_fork(before=lambda: lib.ust_before_fork(saved),
+                        after_in_parent=lambda: lib.ust_after_fork_parent(saved),
+                        after_in_child=lambda: lib.ust_after_fork_child(saved))
+
+
+BASE = ("rclpy.node", "rclpy.executors", "plant_node.plant_node", "controllers.shaper_node",
+        "controllers.pd_node", "controllers.rls_node", "controllers.ppf_node",
+        "flexarm_ros.bag.recorder_node", "flexarm_ros.runs.container")
+"""What every run's nodes import; a run's other modules come with its first request."""
+
+
+def preload(modules: list[str] | tuple[str, ...]) -> None:
+    """Import ``modules`` and freeze the heap (so that the children's collections leave
+    the shared pages alone)."""
+    for name in modules:
+        importlib.import_module(name)
+    gc.collect()
+    gc.freeze()
+
+
+def _start_up() -> None:
+    """:data:`BASE`, the kernels (loaded by a moment of the ROS-free loop), the fork hooks."""
+    preload(BASE)
+    from flexarm_ros.runs.warm import warm
+
+    warm()
+    _lttng_fork_hooks()
+
+
+def _child(req: dict[str, Any]) -> None:
+    """In the forked child: become the node, never return."""
+    status = 1
+    try:
+        os.setsid()
+        setproctitle(req["title"])
+        signal.set_wakeup_fd(-1)
+        for sig in (signal.SIGCHLD, signal.SIGTERM):
+            signal.signal(sig, signal.SIG_DFL)
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        os.chdir(req["cwd"])
+        log = os.open(req["log"], LOG_FLAGS, 0o644)
+        null = os.open(os.devnull, os.O_RDONLY)
+        os.dup2(null, 0)
+        os.dup2(log, 1)
+        os.dup2(log, 2)
+        os.close(log)
+        os.close(null)
+        os.environ.clear()
+        os.environ.update(req["env"])
+        sys.argv = list(req["argv"])
+        from flexarm_ros.runs.launch import _status, exit_now, start
+
+        exit_now(_status(lambda: start(req["module"], list(req["argv"]))))
+    except BaseException as exc:     # the child must never return into the server loop
+        print(f"zygote: cannot start {req.get('module')}: {exc}", file=sys.stderr,
+              flush=True)
+    finally:
+        os._exit(status)
+
+
+def _send(msg: dict[str, Any]) -> None:
+    os.write(1, (json.dumps(msg) + "\n").encode())
+
+
+def _reap(children: set[int]) -> None:
+    while children:
+        try:
+            pid, wait_status = os.waitpid(-1, os.WNOHANG)
+        except ChildProcessError:
+            return
+        if pid == 0:
+            return
+        children.discard(pid)
+        _send({"exit": pid, "status": os.waitstatus_to_exitcode(wait_status)})
+
+
+def serve() -> None:
+    """Answer requests until standard input closes."""
+    wake_r, wake_w = os.pipe()
+    os.set_blocking(wake_w, False)
+    signal.signal(signal.SIGCHLD, lambda *_: None)
+    signal.set_wakeup_fd(wake_w)
+    sel = selectors.DefaultSelector()
+    sel.register(0, selectors.EVENT_READ)
+    sel.register(wake_r, selectors.EVENT_READ)
+    children: set[int] = set()
+    pending = b""
+    while True:
+        for key, _ in sel.select():
+            if key.fd == wake_r:
+                os.read(wake_r, 4096)
+                _reap(children)
+                continue
+            data = os.read(0, 65536)
+            if not data:                        # the orchestrator is gone
+                for pid in children:
+                    os.kill(pid, signal.SIGTERM)
+                return
+            pending += data
+            while b"\n" in pending:
+                line, pending = pending.split(b"\n", 1)
+                req = json.loads(line)
+                if "preload" in req:
+                    try:
+                        preload(req["preload"])
+                        _send({"ready": os.getpid()})
+                    except Exception as exc:    # a module that fails: the node will say
+                        _send({"error": f"cannot import: {exc}"})
+                    continue
+                try:
+                    pid = os.fork()
+                except OSError as exc:
+                    _send({"error": f"fork failed: {exc}"})
+                    continue
+                if pid == 0:
+                    sel.close()
+                    os.close(wake_r)
+                    os.close(wake_w)
+                    _child(req)
+                children.add(pid)
+                _send({"pid": pid})
+
+
+def main() -> None:
+    """``python -m flexarm_ros.runs.zygote``: import :data:`BASE`, say ready, serve."""
+    _start_up()
+    _send({"ready": os.getpid()})
+    serve()
+    os._exit(0)         # no teardown of what was preloaded (LLVM, Fast DDS): 0.2-0.4 s
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,191 @@
+"""Node processes forked from the zygote (:mod:`flexarm_ros.runs.zygote`): what a user
+sees of them (one process per node, its own session, a title that names it), that they
+end with the orchestrator even when it is killed, that the fork is safe with the ROS
+libraries' tracer, and the fall-back to ``exec``. That a forked graph equals the ROS-free
+loop step for step is in test_graph (the processes and grouped layouts fork; "exec"
+is the same run with FLEXARM_ZYGOTE=0)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import pytest
+from conftest import REPO
+
+from flexarm_ros.runs import forked
+
+NODES = {"plant_node", "shaper_node", "pd_node", "rls_node", "ppf_node", "recorder_node"}
+
+
+def _table() -> dict[int, tuple[int, int, list[str]]]:
+    """pid -> (parent pid, session id, command line split on NUL and spaces)."""
+    out = {}
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+            argv = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode().split()
+        except OSError:
+            continue
+        out[int(entry.name)] = (int(fields[1]), int(fields[3]), argv)
+    return out
+
+
+def _nodes_under(parent: int, table: dict[int, tuple[int, int, list[str]]]
+                 ) -> dict[str, int]:
+    launch = "flexarm_ros.runs.launch"
+    return {argv[argv.index(launch) + 1].rsplit(".", 1)[-1]: pid
+            for pid, (ppid, _, argv) in table.items()
+            if ppid == parent and launch in argv[:-1]}
+
+
+def _wait_for_nodes(proc: subprocess.Popen[str], parent_of_nodes: Callable[[dict], int | None],
+                    timeout_s: float = 60) -> tuple[dict[str, int], dict]:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        assert proc.poll() is None, proc.communicate()
+        table = _table()
+        parent = parent_of_nodes(table)
+        nodes = _nodes_under(parent, table) if parent else {}
+        if set(nodes) == NODES:
+            return nodes, table
+        time.sleep(0.1)
+    raise AssertionError(f"not all six nodes appeared: {nodes}")
+
+
+def _zygote_of(orchestrator: int) -> Callable[[dict], int | None]:
+    def find(table: dict[int, tuple[int, int, list[str]]]) -> int | None:
+        return next((pid for pid, (ppid, _, argv) in table.items()
+                     if ppid == orchestrator and "flexarm_ros.runs.zygote" in argv), None)
+    return find
+
+
+def _start(tmp: Path, env: dict[str, str]) -> subprocess.Popen[str]:
+    return subprocess.Popen([sys.executable, "-m", "flexarm_ros", "run", "pd_appf",
+                             "--duration", "30", "--json", "--bag-dir", str(tmp)],
+                            env=env, cwd=REPO, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+
+
+def _gone(pids: list[int], timeout_s: float) -> list[int]:
+    deadline = time.monotonic() + timeout_s
+    while (left := [p for p in pids if _alive(p)]) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    return left
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+@pytest.mark.timeout(300)
+def test_forked_nodes_have_sessions_and_titles_and_end_with_a_killed_orchestrator(
+        tmp_path: Path) -> None:
+    proc = _start(tmp_path, dict(os.environ))
+    try:
+        nodes, table = _wait_for_nodes(proc, _zygote_of(proc.pid))
+        for name, pid in nodes.items():
+            _, session, argv = table[pid]
+            assert session == pid, f"{name} is not in a session of its own"
+            assert argv[:3] == [sys.executable, "-m", "flexarm_ros.runs.launch"], argv
+            assert "--ros-args" in argv
+        zygote = table[nodes["pd_node"]][0]
+        proc.send_signal(signal.SIGKILL)            # no clean-up by the orchestrator
+        proc.wait(timeout=30)
+        left = _gone([*nodes.values(), zygote], 15.0)
+        assert not left, [(p, table[p][2][:5]) for p in left]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        proc.communicate(timeout=30)
+
+
+@pytest.mark.timeout(300)
+def test_flexarm_zygote_0_starts_every_node_with_exec(tmp_path: Path) -> None:
+    proc = _start(tmp_path, {**os.environ, forked.SWITCH: "0"})
+    try:
+        nodes, table = _wait_for_nodes(proc, lambda _: proc.pid)
+        assert all(table[pid][1] == pid for pid in nodes.values())
+        assert _zygote_of(proc.pid)(table) is None
+    finally:
+        proc.send_signal(signal.SIGINT)
+        proc.communicate(timeout=60)
+
+
+def test_a_zygote_that_cannot_start_says_so_once_and_falls_back_to_exec(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys) -> None:
+    forked.close_shared()
+    monkeypatch.setattr(forked.Zygote, "COMMAND", (
+        sys.executable, "-c", "import sys; print('no zygote here', file=sys.stderr); "
+        "sys.exit(3)"))
+    launcher = forked.Launcher(["controllers.pd_node"], dict(os.environ), tmp_path)
+    try:
+        procs = [launcher.start(f"n{i}", [sys.executable, "-c", f"print('exec {i}')", "x"])
+                 for i in range(2)]
+        assert [p.wait(timeout=60) for p in procs] == [0, 0]
+        assert all(isinstance(p, subprocess.Popen) for p in procs)
+    finally:
+        launcher.close()
+        forked.close_shared()
+    assert [(tmp_path / f"n{i}.log").read_text() for i in range(2)] == ["exec 0\n",
+                                                                          "exec 1\n"]
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "did not start" in err[0] and "no zygote here" in err[0], err
+
+
+FORK_CHILDREN = """
+import os, sys
+from flexarm_ros.runs import zygote
+zygote.preload(["rclpy.node"])
+if sys.argv[1] == "hooks":
+    zygote._lttng_fork_hooks()
+pids = []
+for _ in range(4):
+    pid = os.fork()
+    if pid == 0:
+        threads = len(os.listdir("/proc/self/task"))
+        import rclpy
+        from rclpy.context import Context
+        ctx = Context()
+        rclpy.init(context=ctx, domain_id=int(sys.argv[2]))
+        rclpy.node.Node("forked", context=ctx).destroy_node()
+        ctx.try_shutdown()
+        os._exit(threads)
+    pids.append(pid)
+print(*[os.waitstatus_to_exitcode(os.waitpid(p, 0)[1]) for p in pids])
+"""
+
+
+@pytest.mark.timeout(120)
+def test_a_forked_child_has_the_tracers_threads_again_and_starts_rclpy() -> None:
+    """LTTng-UST (linked into the ROS libraries) runs two listener threads. A child forked
+    through its fork hooks gets them back, as an exec'd process has them; without the
+    hooks it has one thread (the hooks are what makes the fork safe: they take the
+    tracer's locks around it). Each child then starts rclpy and a node."""
+    from flexarm_ros.runs.domains import allocate_domain
+
+    lease = allocate_domain()
+    try:
+        counts = {}
+        for mode in ("hooks", "none"):
+            res = subprocess.run([sys.executable, "-c", FORK_CHILDREN, mode,
+                                  str(lease.domain_id)], capture_output=True, text=True,
+                                 timeout=90, cwd=REPO,
+                                 env={**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE":
+                                      "LOCALHOST"})
+            assert res.returncode == 0, res.stderr[-2000:]
+            counts[mode] = [int(x) for x in res.stdout.split()]
+    finally:
+        lease.release()
+    assert counts == {"hooks": [3] * 4, "none": [1] * 4}
