@@ -10,6 +10,7 @@ the time from the last sample to the exit.
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -18,15 +19,20 @@ from pathlib import Path
 from statistics import median
 
 REPO = Path(__file__).resolve().parents[1]
-LAYOUTS = (("in process", ["--in-process"]), ("grouped (2 processes)", ["--grouped"]),
-           ("six processes", []))
+LAYOUTS = (("in process", ["--in-process"], {}),
+           ("grouped (2 processes)", ["--grouped"], {}),
+           ("six processes", [], {}),
+           ("grouped, nodes by exec", ["--grouped"], {"FLEXARM_ZYGOTE": "0"}),
+           ("six processes, nodes by exec", [], {"FLEXARM_ZYGOTE": "0"}))
+"""Name, options, environment. The processes are forked from the zygote unless
+FLEXARM_ZYGOTE=0 (each node started with exec, as before it), timed side by side."""
 
 
-def _timed(args: list[str]) -> tuple[float, dict]:
+def _timed(args: list[str], env: dict[str, str] | None = None) -> tuple[float, dict]:
     """Wall time of ``flexarm ARGS`` [s], and its --json output (or {})."""
     t0 = time.time()
     res = subprocess.run([sys.executable, "-m", "flexarm_ros", *args], capture_output=True,
-                         text=True, cwd=REPO, timeout=900)
+                         text=True, cwd=REPO, timeout=900, env={**os.environ, **(env or {})})
     wall = time.time() - t0
     if res.returncode != 0:
         raise RuntimeError(f"flexarm {' '.join(args)}: exit {res.returncode}: "
@@ -35,10 +41,11 @@ def _timed(args: list[str]) -> tuple[float, dict]:
                                                                           "_t1": t0 + wall}
 
 
-def _run(scenario: str, duration: float, layout: list[str]) -> dict[str, float]:
+def _run(scenario: str, duration: float, layout: list[str],
+         env: dict[str, str]) -> dict[str, float]:
     with tempfile.TemporaryDirectory() as tmp:
         wall, out = _timed(["run", scenario, "--duration", str(duration), "--json",
-                            "--bag-dir", tmp, *layout])
+                            "--bag-dir", tmp, *layout], env)
         summary = json.loads((Path(out["bag"]) / "plant_summary.json").read_text())
     first = summary["started_unix"] - out["_t0"]
     tail = out["_t1"] - summary["finished_unix"]
@@ -52,8 +59,8 @@ def whole_commands(repeats: int = 5, duration: float = 30.0) -> list[str]:
     got: dict[tuple[str, str], list[dict[str, float]]] = {}
     for _ in range(repeats):
         for label, scenario, dur in cases:
-            for name, layout in LAYOUTS:
-                got.setdefault((label, name), []).append(_run(scenario, dur, layout))
+            for name, layout, env in LAYOUTS:
+                got.setdefault((label, name), []).append(_run(scenario, dur, layout, env))
     helps = [_timed(["--help"])[0] for _ in range(repeats)]
     rows = []
     for (label, name), runs in got.items():

@@ -3,6 +3,9 @@
 Each node (or the :mod:`flexarm_ros.runs.container` of the controllers and the
 recorder) is started with its parameters and its own log file, in its own
 session, so only the orchestrator stops it: SIGINT, then SIGTERM, then SIGKILL.
+It is forked from the zygote (:mod:`flexarm_ros.runs.forked`), or with
+``FLEXARM_ZYGOTE=0`` started with exec; either way it runs
+``python -m flexarm_ros.runs.launch MODULE ...``.
 """
 
 from __future__ import annotations
