@@ -14,7 +14,7 @@ import pytest
 
 from flexarm_ros.model.config import ModelConfig, load_model_config
 from flexarm_ros.model.modal import Modes, build_modes
-from flexarm_ros.runs.forked import close_shared
+from flexarm_ros.runs.forked import close_shared, shared_pids
 
 REPO = Path(__file__).resolve().parents[1]
 PAPER_YAML = REPO / "config" / "paper.yaml"
@@ -91,21 +91,35 @@ def _left_behind(mark: str) -> list[tuple[int, str]]:
     return found
 
 
-@pytest.fixture(scope="session", autouse=True)
-def no_process_left_behind() -> Iterator[None]:
-    """Every process a test started has ended by the session's end: what is left is
-    killed (so that it does not load the machine under the next tests, the realtime
-    ones above all), and it is an error, named with its command line (under
-    pytest-xdist, at the teardown of the worker's last test)."""
-    yield
-    close_shared()      # the zygote of the runs made in this process serves until exit
+def _end_leftovers(when: str, keep: set[int] = frozenset()) -> None:
+    """Wait up to 5 s for the processes this session started to end (one may still be
+    shutting down), then kill what is left, but ``keep``, and fail naming them."""
     mark = os.environ[MARK]
-    deadline = time.monotonic() + 5.0       # a process that is still shutting down
-    while (left := _left_behind(mark)) and time.monotonic() < deadline:
+    deadline = time.monotonic() + 5.0
+    while ((left := [(p, c) for p, c in _left_behind(mark) if p not in keep])
+           and time.monotonic() < deadline):
         time.sleep(0.2)
     for pid, _ in left:
         with contextlib.suppress(ProcessLookupError):
             os.kill(pid, signal.SIGKILL)
     if left:
-        pytest.fail("processes a test started outlived the session (killed): " +
+        pytest.fail(f"processes {when} (killed): " +
                     "; ".join(f"pid {pid}: {cmd[:200]}" for pid, cmd in left))
+
+
+@pytest.fixture(autouse=True)
+def no_process_left_by_the_test() -> Iterator[None]:
+    """What a test started has ended with it (the next test, a realtime one above all,
+    must not share the machine with it); the zygote of this process's runs serves on."""
+    yield
+    _end_leftovers("the test left running", keep=shared_pids())
+
+
+@pytest.fixture(scope="session", autouse=True)
+def no_process_left_behind() -> Iterator[None]:
+    """Every process a test started has ended by the session's end: what is left is
+    killed, and it is an error, named with its command line (under pytest-xdist, at
+    the teardown of the worker's last test)."""
+    yield
+    close_shared()      # the zygote of the runs made in this process serves until exit
+    _end_leftovers("a test started outlived the session")

@@ -54,6 +54,7 @@ class Zygote:
             self.COMMAND, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
             stderr=subprocess.PIPE, start_new_session=True)
         self.owner = os.getpid()
+        self.pid = self._proc.pid
         self.exits: dict[int, int] = {}
         self._replies: queue.Queue[dict[str, Any]] = queue.Queue()
         self._lock = threading.Lock()
@@ -186,6 +187,13 @@ def prestart() -> None:
     global _SHARED
     if wanted() and (_SHARED is None or _SHARED.owner != os.getpid() or _SHARED.ended()):
         _SHARED = Zygote()      # (a forked copy of a process does not own its zygote)
+
+
+def shared_pids() -> set[int]:
+    """The pid of this process's zygote, if it has one (a set, maybe empty)."""
+    if _SHARED is not None and _SHARED.owner == os.getpid() and not _SHARED.ended():
+        return {_SHARED.pid}
+    return set()
 
 
 def close_shared() -> None:
