@@ -20,6 +20,7 @@ from flexarm_ros.ros import contract as c
 from flexarm_ros.runs.closed_loop import run_closed_loop
 from flexarm_ros.runs.domains import allocate_domain
 from flexarm_ros.runs.forked import SWITCH
+from flexarm_ros.runs.graph import LOOP_NODES
 from flexarm_ros.runs.orchestrator import RunRequest, RunResult, child_env, run
 from flexarm_ros.runs.scenarios import load_scenario
 
@@ -226,6 +227,25 @@ def test_realtime_run_reports_deadline_misses(tmp_path: Path) -> None:
         assert "scheduling: memory locked; SCHED_FIFO priority 10" in (
             logs / f"{node}.log").read_text()
     assert "scheduling" not in (logs / "shaper_node.log").read_text()
+
+
+@pytest.mark.timeout(300)
+@pytest.mark.realtime   # SCHED_FIFO on both CPUs: make test runs it alone, after the rest
+def test_grouped_realtime_with_the_controllers_on_one_cpu_under_sched_fifo(
+        tmp_path: Path) -> None:
+    """The plant on CPU 0 and the controllers' process on CPU 1, both SCHED_FIFO. With
+    the linear algebra's default thread pool, an idle OpenBLAS thread spinning at the
+    same priority on that one CPU starved the controllers' start-up: discovery never
+    completed (seen at 1 kHz, by exec and forked alike)."""
+    sched = {n: {"rt_priority": 10, "cpus": "0" if n == "plant_node" else "1"}
+             for n in LOOP_NODES}
+    r = run(RunRequest(load_scenario("zvd_p50_is_appf"), default_config(), tmp_path,
+                       duration_s=2.0, realtime=True, rate_hz=1000.0, grouped=True,
+                       scheduling=sched, discovery_timeout_s=30.0))
+    assert r.status == 0, r.reason
+    assert r.steps == 2000
+    log = (Path(r.bag) / "logs" / "controllers.log").read_text()
+    assert "[rls_node]: scheduling: on CPUs [1]; SCHED_FIFO priority 10" in log, log[-800:]
 
 
 def test_the_watchdog_counts_each_tick_without_a_fresh_awaited_command() -> None:

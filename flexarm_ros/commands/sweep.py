@@ -41,17 +41,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
 
 
-ONE_THREAD = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
-"""A worker runs one point at a time on one core: its linear algebra gets one thread
-(set before numpy loads; the workers fork from this process)."""
-
-
 def run(args: argparse.Namespace) -> int:
     """Run the sweep; exit 1 if a point failed."""
-    import os
+    from flexarm_ros.runs.launch import one_math_thread
 
-    for name in ONE_THREAD:
-        os.environ.setdefault(name, "1")
+    one_math_thread()       # a worker (forked from here) runs one point on one core
     from flexarm_ros.runs.sweep.engine import check_address, run_sweep
     from flexarm_ros.runs.sweep.spec import load_spec
 

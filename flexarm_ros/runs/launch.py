@@ -29,9 +29,24 @@ MODULES = {
 """Executable name -> the module whose ``main()`` it runs."""
 
 
+ONE_THREAD = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+"""The thread pools of the linear algebra libraries, given one thread in a node process
+(and a sweep's workers), unless the user set them."""
+
+
+def one_math_thread() -> None:
+    """Give numpy's and scipy's linear algebra one thread in this process, unless the
+    user chose otherwise; call it before numpy loads. A node's matrices are small, and
+    an idle OpenBLAS thread spins: under SCHED_FIFO on one CPU its spinning starved the
+    node's own thread (a grouped run with the controllers on one CPU never came up)."""
+    for name in ONE_THREAD:
+        os.environ.setdefault(name, "1")
+
+
 def start(module: str, args: list[str]) -> int:
     """Import ``module`` with SIGINT recorded, then run its ``main(args)``."""
     interrupt.install()
+    one_math_thread()
     main = importlib.import_module(module).main
     if interrupt.requested():
         interrupt.say_stopped(module.rsplit(".", 1)[-1])

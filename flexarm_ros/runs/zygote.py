@@ -179,6 +179,9 @@ def serve() -> None:
 
 def main() -> None:
     """``python -m flexarm_ros.runs.zygote``: import :data:`BASE`, say ready, serve."""
+    from flexarm_ros.runs.launch import one_math_thread
+
+    one_math_thread()           # as in an exec'd node: before numpy loads
     _start_up()
     _send({"ready": os.getpid()})
     serve()
