@@ -137,14 +137,17 @@ def realtime(rates: tuple[float, ...] = (250.0, 500.0, 1000.0),
     from flexarm_ros.runs.graph import LOOP_NODES
 
     rows, held = [], []
+    split = {n: {**FIFO, "cpus": "0" if n == "plant_node" else "1"} for n in LOOP_NODES}
     for label, grouped in (("two processes (grouped)", True), ("six processes", False)):
-        for sched_label, sched in (("normal", {}), ("SCHED_FIFO 80 + mlockall", FIFO)):
+        for sched_label, sched in (("normal", {}),
+                                   ("SCHED_FIFO 80 + mlockall", {n: FIFO for n in LOOP_NODES}),
+                                   ("SCHED_FIFO 80 + mlockall, plant on CPU 0, the rest on 1",
+                                    split)):
             best, held_so_far = None, True
             for rate in rates:
                 try:
                     r = _run(at_1khz if rate >= 1000 else duration, in_process=False,
-                             realtime=True, rate=rate, grouped=grouped,
-                             scheduling={n: sched for n in LOOP_NODES} if sched else {})
+                             realtime=True, rate=rate, grouped=grouped, scheduling=sched)
                 except RuntimeError as exc:       # a run that failed is a result too
                     rows.append(f"| {label} | {sched_label} | {rate:g} | - | - | {exc} "
                                 "| - | - | - | - | - |")

@@ -189,3 +189,36 @@ def test_a_forked_child_has_the_tracers_threads_again_and_starts_rclpy() -> None
     finally:
         lease.release()
     assert counts == {"hooks": [3] * 4, "none": [1] * 4}
+
+
+NOISY = '''
+import os, sys
+print("a module that prints on import")       # to the zygote's stdout: must not break it
+
+def main(args):
+    print("child", os.environ["NOISY_MARK"], os.getsid(0) == os.getpid(), args)
+    return int(args[-1])
+'''
+
+
+@pytest.mark.timeout(120)
+def test_the_zygote_forks_a_module_of_its_own_and_reports_its_exit(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The protocol alone, with a module of this test's: a preload of a module that
+    prints on import (the answers go out on their own descriptor), then two children
+    with their own environment, session, log and exit status."""
+    (tmp_path / "noisy_mod.py").write_text(NOISY)
+    monkeypatch.setenv("PYTHONPATH", str(tmp_path))
+    forked.close_shared()
+    zygote = forked.Zygote()
+    try:
+        zygote.preload(["noisy_mod"])
+        procs = [zygote.start([sys.executable, "-m", "flexarm_ros.runs.launch", "noisy_mod",
+                               str(code)], {**os.environ, "NOISY_MARK": f"run{code}"},
+                              tmp_path / f"child{code}.log") for code in (0, 3)]
+        assert [p.wait(timeout=60) for p in procs] == [0, 3]
+    finally:
+        zygote.close()
+    for code in (0, 3):
+        assert (tmp_path / f"child{code}.log").read_text() == (
+            f"child run{code} True ['noisy_mod', '{code}']\n")

@@ -66,7 +66,11 @@ class Zygote:
     def _read(self) -> None:
         assert self._proc.stdout is not None
         for line in self._proc.stdout:
-            msg = json.loads(line)
+            try:
+                msg = json.loads(line)
+            except ValueError:          # not an answer (the zygote answers in JSON only)
+                self._errors.append(": " + line.decode(errors="replace").strip()[-300:])
+                continue
             if "exit" in msg:
                 self.exits[int(msg["exit"])] = int(msg["status"])
             else:

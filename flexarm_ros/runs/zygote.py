@@ -114,8 +114,13 @@ def _child(req: dict[str, Any]) -> None:
         os._exit(status)
 
 
+_ANSWERS = 1
+"""The descriptor the answers go out on: standard output as it was at the start (what
+the zygote itself prints goes to standard error instead, see :func:`main`)."""
+
+
 def _send(msg: dict[str, Any]) -> None:
-    os.write(1, (json.dumps(msg) + "\n").encode())
+    os.write(_ANSWERS, (json.dumps(msg) + "\n").encode())
 
 
 def _reap(children: set[int]) -> None:
@@ -170,8 +175,8 @@ def serve() -> None:
                     continue
                 if pid == 0:
                     sel.close()
-                    os.close(wake_r)
-                    os.close(wake_w)
+                    for fd in (wake_r, wake_w, _ANSWERS):
+                        os.close(fd)
                     _child(req)
                 children.add(pid)
                 _send({"pid": pid})
@@ -179,8 +184,11 @@ def serve() -> None:
 
 def main() -> None:
     """``python -m flexarm_ros.runs.zygote``: import :data:`BASE`, say ready, serve."""
+    global _ANSWERS
     from flexarm_ros.runs.launch import one_math_thread
 
+    _ANSWERS = os.dup(1)        # a print of a module it imports cannot break the answers
+    os.dup2(2, 1)
     one_math_thread()           # as in an exec'd node: before numpy loads
     _start_up()
     _send({"ready": os.getpid()})
