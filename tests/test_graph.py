@@ -248,6 +248,24 @@ def test_grouped_realtime_with_the_controllers_on_one_cpu_under_sched_fifo(
     assert "[rls_node]: scheduling: on CPUs [1]; SCHED_FIFO priority 10" in log, log[-800:]
 
 
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize("in_process", [False, True])
+def test_a_realtime_run_that_falls_behind_the_wall_clock_is_stopped(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, in_process: bool) -> None:
+    """The limit is 2 x the duration + 10 s of wall time; made 0 x + 0.5 s here, a 5 s
+    run is stopped after 0.5 s with one reason, and the bag keeps what it recorded."""
+    from flexarm_ros.runs import support
+
+    monkeypatch.setattr(support, "BEHIND_FACTOR", 0.0)
+    monkeypatch.setattr(support, "BEHIND_EXTRA_S", 0.5)
+    r = run(RunRequest(load_scenario("pd"), default_config(), tmp_path, duration_s=5.0,
+                       realtime=True, in_process=in_process))
+    assert r.status == 1
+    assert r.reason.startswith("plant_node fell behind the wall clock:"), r.reason
+    assert "for a 5 s realtime run (limit 0.5 s); stopped" in r.reason.splitlines()[0]
+    assert read_run(Path(r.bag)).series[c.HUB_STATE.name].t.size > 0
+
+
 def test_the_watchdog_counts_each_tick_without_a_fresh_awaited_command() -> None:
     from flexarm_ros.model.plant_io import CommandInputs, Watchdog
 

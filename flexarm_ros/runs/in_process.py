@@ -16,6 +16,7 @@ from flexarm_ros.runs.support import (
     Plan,
     Progress,
     RunError,
+    check_behind,
     say_waiting,
     start_external,
     wait_for_graph,
@@ -84,6 +85,8 @@ def _run(p: Plan, request: RunRequest, domain_id: int, progress: Progress | None
                 raise RunError("interrupted")
             ex.spin_until_future_complete(plant.done, timeout_sec=0.1)
             check()
+            if request.realtime:
+                check_behind(time.monotonic() - start, p.duration_s)
             if progress is not None:
                 progress(plant.plant.time)
         wall = time.monotonic() - start

@@ -36,6 +36,7 @@ from flexarm_ros.runs.support import (
     Progress,
     RunError,
     call_service,
+    check_behind,
     read_summary,
     say_waiting,
     start_external,
@@ -208,6 +209,8 @@ def _run(p: Plan, request: RunRequest, domain_id: int, progress: Progress | None
             while plant.poll() is None:
                 alive(("plant_node",))
                 spin_poll()
+                if request.realtime:
+                    check_behind(time.monotonic() - start, p.duration_s)
                 if progress is not None:
                     progress(clock[0])
             wall = time.monotonic() - start

@@ -56,6 +56,23 @@ class Plan:
     summary_file: Path
 
 
+BEHIND_FACTOR, BEHIND_EXTRA_S = 2.0, 10.0
+"""A realtime run whose plant has not finished after this many times its duration plus
+this many seconds of wall time has fallen behind the wall clock for good, and is
+stopped (seen: SCHED_FIFO loop nodes at 1 kHz on 2 cores that kept both CPUs busy and
+starved the plant)."""
+
+
+def check_behind(wall_s: float, duration_s: float) -> None:
+    """Raise :class:`RunError` once a realtime run has run :data:`BEHIND_FACTOR` times
+    its duration plus :data:`BEHIND_EXTRA_S` of wall time."""
+    limit = BEHIND_FACTOR * duration_s + BEHIND_EXTRA_S
+    if wall_s > limit:
+        raise RunError(f"plant_node fell behind the wall clock: {wall_s:.1f} s of wall "
+                       f"time for a {duration_s:g} s realtime run (limit {limit:g} s); "
+                       "stopped", timed=True)
+
+
 def wait_for_graph(node: Any, spin_once: Callable[[], None], nodes: list[NodeSpec],
                    realtime: bool, timeout_s: float, alive: Callable[[], None],
                    notify: Callable[[int, bool, list[str]], None] | None = None) -> None:
