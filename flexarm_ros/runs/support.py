@@ -89,6 +89,7 @@ def wait_for_graph(node: Any, spin_once: Callable[[], None], nodes: list[NodeSpe
     told = 0
     while time.monotonic() < deadline:
         alive()
+        spin_once()
         missing = [
             f"{t} ({node.count_publishers(t)}/{p} publishers, "
             f"{node.count_subscribers(t)}/{s} subscribers)"
@@ -100,7 +101,6 @@ def wait_for_graph(node: Any, spin_once: Callable[[], None], nodes: list[NodeSpe
         if notify is not None and waited > told:
             told = waited
             notify(waited, node.count_publishers(c.HUB_STATE.name) > 0, missing)
-        spin_once()
     raise RunError(f"discovery did not complete in {timeout_s:g} s: "
                     + ("; ".join(missing) if missing else "no /plant_node/start service"))
 
