@@ -60,8 +60,10 @@ class Zygote:
         self._lock = threading.Lock()
         self._started = False
         self._errors: list[str] = []
+        self._stderr_reader = threading.Thread(target=self._read_errors, daemon=True,
+                                               name="zygote-stderr")
+        self._stderr_reader.start()
         threading.Thread(target=self._read, daemon=True, name="zygote-reader").start()
-        threading.Thread(target=self._read_errors, daemon=True, name="zygote-stderr").start()
 
     def _read(self) -> None:
         assert self._proc.stdout is not None
@@ -75,6 +77,7 @@ class Zygote:
                 self.exits[int(msg["exit"])] = int(msg["status"])
             else:
                 self._replies.put(msg)
+        self._stderr_reader.join(timeout=5.0)   # its last words, if it said any
         self._replies.put({"error": "the zygote ended" + "".join(self._errors[-1:])})
 
     def _read_errors(self) -> None:
