@@ -193,7 +193,7 @@ def main() -> None:
     _start_up()
     _send({"ready": os.getpid()})
     serve()
-    os._exit(0)         # no teardown of what was preloaded (LLVM, Fast DDS): 0.2-0.4 s
+    os._exit(0)         # as launch.exit_now: no teardown of what it preloaded (LLVM, ROS)
 
 
 if __name__ == "__main__":
