@@ -1,8 +1,9 @@
 """The zygote: one process that imports what the nodes need once, then forks each node.
 
 A node process started with ``exec`` spends most of its start-up importing numpy, scipy,
-numba and rclpy and loading its compiled kernels: six of them, on two cores, 2.2 s
-before the first could spin (measured here). ``python -m flexarm_ros.runs.zygote``
+numba and rclpy and loading its compiled kernels: the six node modules took 2.2 s to
+import in six processes at once on two cores here, 0.6 s in one process that then
+forked six. ``python -m flexarm_ros.runs.zygote``
 imports what the nodes import (:data:`BASE`), loads every kernel, freezes its heap, and
 then serves the orchestrator (:mod:`flexarm_ros.runs.forked`) on its standard input
 and output, one JSON object per line:
