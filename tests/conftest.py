@@ -72,6 +72,22 @@ def _take_ctrl_c() -> None:
         signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
+def proc_table() -> dict[int, tuple[int, int, list[str]]]:
+    """Every process: pid -> (parent pid, session id, command line split on NUL and
+    spaces; a forked node's title is its command line with spaces)."""
+    out = {}
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+            argv = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode().split()
+        except OSError:                      # ended meanwhile
+            continue
+        out[int(entry.name)] = (int(fields[1]), int(fields[3]), argv)
+    return out
+
+
 def _left_behind(mark: str) -> list[tuple[int, str]]:
     """(pid, command line) of the live processes, other than this one, with ``mark``."""
     found = []

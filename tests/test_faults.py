@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import proc_table
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosbags.highlevel import AnyReader
@@ -206,30 +207,20 @@ def test_realtime_watchdog_zeroes_the_inputs_within_two_samples() -> None:
 def _children(pid: int) -> dict[str, int]:
     """Module name -> pid of the node processes the run ``pid`` started: its children,
     or its zygote's (whose process title is the same command line, with spaces)."""
-    table = {}
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            stat = (entry / "stat").read_text()
-            argv = (entry / "cmdline").read_bytes().replace(b"\0", b" ").split()
-        except OSError:
-            continue
-        table[int(entry.name)] = (int(stat.rsplit(")", 1)[1].split()[1]), argv)
+    table = proc_table()
 
     def descends(p: int) -> bool:
         for _ in range(8):
-            p = table.get(p, (0, []))[0]
+            p = table.get(p, (0, 0, []))[0]
             if p == pid:
                 return True
         return False
 
     out = {}
-    launch = b"flexarm_ros.runs.launch"     # python -m flexarm_ros.runs.launch MODULE
-    for p, (_, argv) in table.items():
+    launch = "flexarm_ros.runs.launch"      # python -m flexarm_ros.runs.launch MODULE
+    for p, (_, _, argv) in table.items():
         if launch in argv[:-1] and descends(p):
-            module = argv[argv.index(launch) + 1]
-            out[module.decode().rsplit(".", 1)[-1]] = p
+            out[argv[argv.index(launch) + 1].rsplit(".", 1)[-1]] = p
     return out
 
 

@@ -16,26 +16,11 @@ from collections.abc import Callable
 from pathlib import Path
 
 import pytest
-from conftest import REPO
+from conftest import REPO, proc_table
 
 from flexarm_ros.runs import forked
 
 NODES = {"plant_node", "shaper_node", "pd_node", "rls_node", "ppf_node", "recorder_node"}
-
-
-def _table() -> dict[int, tuple[int, int, list[str]]]:
-    """pid -> (parent pid, session id, command line split on NUL and spaces)."""
-    out = {}
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
-            argv = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode().split()
-        except OSError:
-            continue
-        out[int(entry.name)] = (int(fields[1]), int(fields[3]), argv)
-    return out
 
 
 def _nodes_under(parent: int, table: dict[int, tuple[int, int, list[str]]]
@@ -51,7 +36,7 @@ def _wait_for_nodes(proc: subprocess.Popen[str], parent_of_nodes: Callable[[dict
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         assert proc.poll() is None, proc.communicate()
-        table = _table()
+        table = proc_table()
         parent = parent_of_nodes(table)
         nodes = _nodes_under(parent, table) if parent else {}
         if set(nodes) == NODES:

@@ -43,6 +43,11 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
 
 
+def _chosen(argv: Sequence[str]) -> str | None:
+    """The sub-command named in ``argv`` (its first word that is not an option)."""
+    return next((a for a in argv if not a.startswith("-")), None)
+
+
 def build_parser(argv: Sequence[str] = ()) -> argparse.ArgumentParser:
     """The top-level parser, every sub-command listed from :data:`COMMANDS`.
 
@@ -53,7 +58,7 @@ def build_parser(argv: Sequence[str] = ()) -> argparse.ArgumentParser:
     parser = _Parser(prog="flexarm", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
-    chosen = next((a for a in argv if not a.startswith("-")), None)
+    chosen = _chosen(argv)
     for name, (module, help_text) in COMMANDS.items():
         p = sub.add_parser(name, help=help_text, description=help_text)
         if name == chosen:
@@ -70,8 +75,7 @@ FORKING = ("run", "suite")
 def _prestart_zygote(argv: list[str]) -> None:
     """Start the node zygote before the command's own imports, so that the two overlap,
     when the command will start node processes."""
-    chosen = next((a for a in argv if not a.startswith("-")), None)
-    if chosen in FORKING and not {"--in-process", "-h", "--help"} & set(argv):
+    if _chosen(argv) in FORKING and not {"--in-process", "-h", "--help"} & set(argv):
         from flexarm_ros.runs.forked import prestart
 
         prestart()

@@ -81,9 +81,15 @@ def exit_now(status: int) -> NoReturn:
     os._exit(status)
 
 
+def run_module(module: str, argv: list[str]) -> NoReturn:
+    """:func:`start` ``module`` with ``argv``, then :func:`exit_now` with its status (a
+    node process's whole life: exec'd, ``ros2 run``, or forked by the zygote)."""
+    exit_now(_status(lambda: start(module, argv)))
+
+
 def _entry(name: str) -> Callable[[], NoReturn]:
     def entry() -> NoReturn:
-        exit_now(_status(lambda: start(MODULES[name], list(sys.argv))))
+        run_module(MODULES[name], list(sys.argv))
     entry.__doc__ = f"Entry point of ``ros2 run flexarm_ros {name}``."
     return entry
 
@@ -112,4 +118,4 @@ if __name__ == "__main__":
     if len(sys.argv) < 2:
         print("usage: python -m flexarm_ros.runs.launch MODULE [ARGS...]", file=sys.stderr)
         sys.exit(2)
-    exit_now(_status(lambda: start(sys.argv[1], sys.argv[1:])))
+    run_module(sys.argv[1], sys.argv[1:])

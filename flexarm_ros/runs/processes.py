@@ -139,12 +139,8 @@ def _run(p: Plan, request: RunRequest, domain_id: int, progress: Progress | None
                          if any(n.name == "recorder_node" for n in nodes))
     ctx = Context()
     use_profile()       # the graph's discovery and heartbeat settings (graph_dds.xml)
-    try:
-        rclpy.init(context=ctx, domain_id=domain_id)
-        monitor = Node("flexarm_orchestrator", context=ctx)
-    except BaseException:
-        launcher.close()
-        raise
+    rclpy.init(context=ctx, domain_id=domain_id)
+    monitor = Node("flexarm_orchestrator", context=ctx)
     clock = [0.0]
 
     def follow_clock() -> None:

@@ -67,21 +67,31 @@ BASE = ("rclpy.node", "rclpy.executors", "plant_node.plant_node", "controllers.s
 
 
 def preload(modules: list[str] | tuple[str, ...]) -> None:
-    """Import ``modules`` and freeze the heap (so that the children's collections leave
-    the shared pages alone)."""
-    for name in modules:
+    """Import those of ``modules`` not imported yet and freeze the heap (so that the
+    children's collections leave the shared pages alone); nothing new, nothing to do."""
+    new = [name for name in modules if name not in sys.modules]
+    if not new:
+        return
+    for name in new:
         importlib.import_module(name)
+    _freeze()
+
+
+def _freeze() -> None:
     gc.collect()
     gc.freeze()
 
 
 def _start_up() -> None:
-    """:data:`BASE`, the kernels (loaded by a moment of the ROS-free loop), the fork hooks."""
-    preload(BASE)
+    """:data:`BASE`, the kernels (loaded by a moment of the ROS-free loop), the fork
+    hooks; then the heap frozen, kernels included."""
+    for name in BASE:
+        importlib.import_module(name)
     from flexarm_ros.runs.warm import warm
 
     warm()
     _lttng_fork_hooks()
+    _freeze()
 
 
 def _child(req: dict[str, Any]) -> None:
@@ -105,9 +115,9 @@ def _child(req: dict[str, Any]) -> None:
         os.environ.clear()
         os.environ.update(req["env"])
         sys.argv = list(req["argv"])
-        from flexarm_ros.runs.launch import _status, exit_now, start
+        from flexarm_ros.runs.launch import run_module
 
-        exit_now(_status(lambda: start(req["module"], list(req["argv"]))))
+        run_module(req["module"], list(req["argv"]))
     except BaseException as exc:     # the child must never return into the server loop
         print(f"zygote: cannot start {req.get('module')}: {exc}", file=sys.stderr,
               flush=True)
