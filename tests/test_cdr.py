@@ -106,3 +106,40 @@ def test_strings_match_rclpy(text: str) -> None:
     for broken in (b"", encode_string(text)[:-1], b"\x00\x01\x00\x00" + bytes(4)):
         with pytest.raises(MessageError):
             decode_string(broken)
+
+
+@pytest.mark.parametrize("frame_id", ["a", "abc", "flexarm:pd_node:0123456789abcdef",
+                                      "flexarm:ppf_node:fedcba9876543210", "µ" * 5])
+def test_a_frame_id_round_trips_through_both_libraries(frame_id: str) -> None:
+    """Commands carry their signature in frame_id: every frame_id length shifts the
+    alignment of what follows, which rclpy and rosbags must read back the same."""
+    for names, pos, vel, eff in ((("hub",), (), (), (0.375,)),
+                                 (("hub", "tip"), (0.25, -0.5), (1.0,), (3.0, 4.0))):
+        mine = encode_joint_state(9_000_000_007, names, pos, vel, eff, frame_id=frame_id)
+        msg = joint_state(9_000_000_007, names, pos, vel, eff)
+        msg.header.frame_id = frame_id
+        theirs = serialize_message(msg)     # its padding bytes are uninitialised
+        ros = deserialize_message(mine, JointState)
+        assert (ros.header.frame_id, tuple(ros.name)) == (frame_id, names)
+        other = STORE.deserialize_cdr(mine, "sensor_msgs/msg/JointState")
+        assert other.header.frame_id == frame_id
+        assert (list(other.position), list(other.velocity), list(other.effort)) == (
+            list(pos), list(vel), list(eff))
+        for _ in range(2):                      # the second time through the cached layout
+            got = decode_joint_state(theirs)
+            assert (got.frame_id, got.name) == (frame_id, names)
+            assert (got.position, got.velocity, got.effort) == (pos, vel, eff)
+
+
+def test_the_layout_cache_tells_frame_ids_of_another_length_apart() -> None:
+    """Messages of one byte length whose frame_ids differ in length (so the names and
+    values sit elsewhere) are decoded right, each after the other's layout was cached."""
+    pairs = [("", ("hub", "tip")), ("abcd", ("hub",)), ("abcdefgh", ("hub",)), ("", ("hub",)),
+             ("a", ("hub",))]
+    lengths = {len(encode_joint_state(1, n, (), (), (2.5,), frame_id=f)) for f, n in pairs}
+    assert len(lengths) == 2                    # 60 and 52 bytes: the cases to tell apart
+    for _ in range(3):
+        for frame_id, names in pairs:
+            got = decode_joint_state(encode_joint_state(1, names, (), (), (2.5,),
+                                                        frame_id=frame_id))
+            assert (got.frame_id, got.name, got.effort) == (frame_id, names, (2.5,))

@@ -8,7 +8,7 @@ is relative to the end of that header, and an empty sequence has no padding for
 its elements. tests/test_cdr.py checks every encoder against rclpy's own
 serialisation and every decoder against rosbags' independent deserialiser.
 
-Only ``sensor_msgs/JointState`` (with an empty ``frame_id``), ``rosgraph_msgs/Clock``,
+Only ``sensor_msgs/JointState``, ``rosgraph_msgs/Clock``,
 ``std_msgs/Bool`` and ``std_msgs/Float64`` are handled; decoders raise
 :class:`~flexarm_ros.ros.messages.MessageError` on bytes that do not parse.
 """
@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import struct
 from collections.abc import Sequence
-from functools import cache
+from functools import lru_cache
 from typing import NamedTuple
 
 from flexarm_ros.ros.messages import NS_PER_S, MessageError
@@ -44,33 +44,37 @@ def _pad(n: int, align: int) -> int:
     return (-n) % align
 
 
-@cache
-def _names_block(names: tuple[str, ...]) -> bytes:
-    """frame_id '' and the name sequence, from payload offset 8 (after the stamp)."""
-    out = bytearray(_U32.pack(1) + b"\x00")             # frame_id: length 1, '\0'
-    out += bytes(_pad(8 + len(out), 4))
+@lru_cache(maxsize=256)
+def _names_block(names: tuple[str, ...], frame_len: int) -> bytes:
+    """The name sequence and the padding before it, after a frame_id of ``frame_len``
+    bytes (its terminating NUL included), i.e. from payload offset ``12 + frame_len``
+    (after the stamp, the frame_id's length and the frame_id)."""
+    start = 12 + frame_len
+    out = bytearray(_pad(start, 4))
     out += _U32.pack(len(names))
     for n in names:
         raw = n.encode()
-        out += bytes(_pad(8 + len(out), 4))
+        out += bytes(_pad(start + len(out), 4))
         out += _U32.pack(len(raw) + 1) + raw + b"\x00"
     return bytes(out)
 
 
-@cache
-def _message_struct(names: tuple[str, ...], counts: tuple[int, int, int]
+@lru_cache(maxsize=256)
+def _message_struct(names: tuple[str, ...], counts: tuple[int, int, int], frame_len: int
                     ) -> tuple[struct.Struct, bytes, tuple[int, int, int]]:
-    """One Struct for a whole JointState of these names and array lengths.
+    """One Struct for a whole JointState of these names, array lengths and frame_id
+    length (bytes, with its NUL).
 
-    Fields: header, stamp (sec, nanosec), the names block, then per array its
-    count and values, with the alignment padding as pad bytes. Returns the Struct,
-    the names block, and the positions of the three counts among the fields after
-    the struct's fields (each count is followed by its values).
+    Fields: header, stamp (sec, nanosec), the frame_id's length and bytes, the names
+    block, then per array its count and values, with the alignment padding as pad
+    bytes. Returns the Struct, the names block, and the positions of the three counts
+    among its fields (each count is followed by its values). The caches are bounded:
+    the decoder builds a Struct for whatever layout arrives.
     """
-    block = _names_block(names)
-    fmt = [f"<4siI{len(block)}s"]
-    size = 8 + len(block)
-    where, index = [], 4                 # fields: header, sec, nanosec, block, counts...
+    block = _names_block(names, frame_len)
+    fmt = [f"<4siII{frame_len}s{len(block)}s"]
+    size = 12 + frame_len + len(block)          # payload offset
+    where, index = [], 6       # fields: header, sec, nanosec, frame length, frame, block
     for n in counts:
         pad = _pad(size, 4)
         fmt.append(f"{pad}xI")
@@ -88,36 +92,11 @@ def encode_joint_state(ns: int, names: Sequence[str], position: Sequence[float] 
                        velocity: Sequence[float] = (), effort: Sequence[float] = (),
                        frame_id: str = "") -> bytes:
     """CDR bytes of a stamped JointState (stamp from ``ns`` nanoseconds)."""
-    if frame_id:
-        return _encode_with_frame(ns, frame_id, tuple(names), (position, velocity, effort))
-    st, block, _ = _message_struct(tuple(names), (len(position), len(velocity), len(effort)))
-    return st.pack(HEADER, ns // NS_PER_S, ns % NS_PER_S, block, len(position), *position,
-                   len(velocity), *velocity, len(effort), *effort)
-
-
-def _encode_with_frame(ns: int, frame_id: str, names: tuple[str, ...],
-                       arrays: tuple[Sequence[float], ...]) -> bytes:
-    """The general encoder: a non-empty frame_id (alignment from the CDR origin)."""
-    out = bytearray(HEADER + _TIME.pack(ns // NS_PER_S, ns % NS_PER_S))
-
-    def align(n: int) -> None:
-        out.extend(bytes(_pad(len(out) - 4, n)))
-
-    raw = frame_id.encode()
-    out += _U32.pack(len(raw) + 1) + raw + b"\x00"
-    align(4)
-    out += _U32.pack(len(names))
-    for n in names:
-        align(4)
-        b = n.encode()
-        out += _U32.pack(len(b) + 1) + b + b"\x00"
-    for values in arrays:
-        align(4)
-        out += _U32.pack(len(values))
-        if len(values):
-            align(8)
-            out += struct.pack(f"<{len(values)}d", *values)
-    return bytes(out)
+    frame = frame_id.encode() + b"\x00"
+    st, block, _ = _message_struct(tuple(names), (len(position), len(velocity), len(effort)),
+                                   len(frame))
+    return st.pack(HEADER, ns // NS_PER_S, ns % NS_PER_S, len(frame), frame, block,
+                   len(position), *position, len(velocity), *velocity, len(effort), *effort)
 
 
 def joint_state_layout(data: bytes
@@ -148,33 +127,39 @@ def joint_state_layout(data: bytes
 
 
 _LAYOUTS: dict[int, tuple[struct.Struct, bytes, tuple[int, int, int],
-                          tuple[int, int, int], tuple[str, ...]]] = {}
+                          tuple[int, int, int], tuple[str, ...], int]] = {}
 """Per message length, the layout last decoded at that length (see decode_joint_state)."""
 
 
 def decode_joint_state(data: bytes) -> JointStateData:
     """Parse JointState CDR bytes (trailing bytes, e.g. padding, are ignored).
 
-    A topic's messages share one layout (names and array lengths), so the layout of
-    the last message of each length is kept: a message of that length whose names
-    block and counts match it is unpacked by one Struct call; any other goes
-    through :func:`_decode_joint_state`, which parses field by field.
+    A topic's messages share one layout (names, array lengths and, for a command,
+    the length of its signature in frame_id), so the layout of the last message of
+    each length is kept: a message of that length whose frame_id length, names block
+    and counts match it is unpacked by one Struct call; any other goes through
+    :func:`_decode_joint_state`, which parses field by field.
     """
     layout = _LAYOUTS.get(len(data))
     if layout is not None:
-        st, block, where, counts, names = layout
-        if data[12:12 + len(block)] == block:
-            values = st.unpack_from(data)
-            if (values[where[0]], values[where[1]], values[where[2]]) == counts:
-                p, v, e = where[0] + 1, where[1] + 1, where[2] + 1
-                return JointStateData(values[1] * NS_PER_S + values[2], names,
-                                      values[p:p + counts[0]], values[v:v + counts[1]],
-                                      values[e:e + counts[2]])
+        st, block, where, counts, names, frame_len = layout
+        values = st.unpack_from(data)
+        if (values[3] == frame_len and values[5] == block
+                and (values[where[0]], values[where[1]], values[where[2]]) == counts):
+            p, v, e = where[0] + 1, where[1] + 1, where[2] + 1
+            try:
+                frame_id = values[4][:-1].decode() if frame_len > 1 else ""
+            except UnicodeDecodeError as exc:
+                raise MessageError(f"malformed JointState ({exc})") from None
+            return JointStateData(values[1] * NS_PER_S + values[2], names,
+                                  values[p:p + counts[0]], values[v:v + counts[1]],
+                                  values[e:e + counts[2]], frame_id)
     msg = _decode_joint_state(data)
     counts = (len(msg.position), len(msg.velocity), len(msg.effort))
-    st, block, where = _message_struct(msg.name, counts)
+    frame_len = _U32.unpack_from(data, 12)[0]
+    st, block, where = _message_struct(msg.name, counts, frame_len)
     if 0 <= len(data) - st.size < 8 and len(_LAYOUTS) < 64:
-        _LAYOUTS[len(data)] = (st, block, where, counts, msg.name)
+        _LAYOUTS[len(data)] = (st, block, where, counts, msg.name, frame_len)
     return msg
 
 
