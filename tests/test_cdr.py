@@ -143,3 +143,23 @@ def test_the_layout_cache_tells_frame_ids_of_another_length_apart() -> None:
             got = decode_joint_state(encode_joint_state(1, names, (), (), (2.5,),
                                                         frame_id=frame_id))
             assert (got.frame_id, got.name, got.effort) == (frame_id, names, (2.5,))
+
+
+def test_two_topics_of_one_length_both_stay_on_the_one_struct_path(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """The hub state and a signed torque command are both 108 bytes; a process reading
+    both (the recorder) parses each field by field only the first time."""
+    from flexarm_ros.ros import cdr
+
+    state = encode_joint_state(1, ("hub", "tip"), (1.0, 2.0), (3.0, 4.0), (5.0, 6.0))
+    torque = encode_joint_state(1, ("hub",), effort=(0.5,),
+                                frame_id="hmac-sha256:pd_node:" + "0" * 32)
+    assert len(state) == len(torque)
+    slow = []
+    monkeypatch.setattr(cdr, "_decode_joint_state",
+                        lambda data, real=cdr._decode_joint_state: slow.append(1) or real(data))
+    monkeypatch.setattr(cdr, "_LAYOUTS", {})
+    for _ in range(5):
+        assert decode_joint_state(state).velocity == (3.0, 4.0)
+        assert decode_joint_state(torque).effort == (0.5,)
+    assert len(slow) == 2

@@ -126,23 +126,26 @@ def joint_state_layout(data: bytes
     return msg.name, fields
 
 
-_LAYOUTS: dict[int, tuple[struct.Struct, bytes, tuple[int, int, int],
-                          tuple[int, int, int], tuple[str, ...], int]] = {}
-"""Per message length, the layout last decoded at that length (see decode_joint_state)."""
+_Layout = tuple[struct.Struct, bytes, tuple[int, int, int], tuple[int, int, int],
+                tuple[str, ...], int]
+_LAYOUTS: dict[int, list[_Layout]] = {}
+"""Per message length, the layouts decoded at that length (see decode_joint_state)."""
+_PER_LENGTH = 4
+"""Layouts kept per length: topics of one byte length share a length (the hub state
+and a signed torque command are both 108 bytes), and a process that reads both would
+otherwise parse one of them field by field every time."""
 
 
 def decode_joint_state(data: bytes) -> JointStateData:
     """Parse JointState CDR bytes (trailing bytes, e.g. padding, are ignored).
 
     A topic's messages share one layout (names, array lengths and, for a command,
-    the length of its signature in frame_id), so the layout of the last message of
-    each length is kept: a message of that length whose frame_id length, names block
-    and counts match it is unpacked by one Struct call; any other goes through
-    :func:`_decode_joint_state`, which parses field by field.
+    the length of its signature in frame_id), so the layouts seen at each length are
+    kept: a message whose frame_id length, names block and counts match one of them is
+    unpacked by one Struct call; any other goes through :func:`_decode_joint_state`,
+    which parses field by field.
     """
-    layout = _LAYOUTS.get(len(data))
-    if layout is not None:
-        st, block, where, counts, names, frame_len = layout
+    for st, block, where, counts, names, frame_len in _LAYOUTS.get(len(data), ()):
         values = st.unpack_from(data)
         if (values[3] == frame_len and values[5] == block
                 and (values[where[0]], values[where[1]], values[where[2]]) == counts):
@@ -159,7 +162,9 @@ def decode_joint_state(data: bytes) -> JointStateData:
     frame_len = _U32.unpack_from(data, 12)[0]
     st, block, where = _message_struct(msg.name, counts, frame_len)
     if 0 <= len(data) - st.size < 8 and len(_LAYOUTS) < 64:
-        _LAYOUTS[len(data)] = (st, block, where, counts, msg.name, frame_len)
+        kept = _LAYOUTS.setdefault(len(data), [])
+        kept.insert(0, (st, block, where, counts, msg.name, frame_len))
+        del kept[_PER_LENGTH:]
     return msg
 
 
