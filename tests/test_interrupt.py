@@ -54,3 +54,7 @@ def test_ctrl_c_of_a_running_graph_is_clean(tmp_path: Path, layout: list[str]) -
         assert "[FATAL]" not in text and "Traceback" not in text, f"{log.name}:\n{text}"
     hub = read_run(bag).series[c.HUB_STATE.name]          # complete up to the interrupt
     assert hub.t.size > 100
+    # ... and no further: the graph stopped at the Ctrl-C, not at the end of its 60 s
+    # (in one process rclpy's EventsExecutor kept spinning while events kept coming,
+    # and the run went on to its end: flexarm_ros.ros.spin.Waker)
+    assert hub.t[-1] < 30.0, f"{hub.t[-1]:.1f} s of 60 s recorded after the Ctrl-C"

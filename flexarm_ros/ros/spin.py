@@ -21,6 +21,47 @@ def make_executor(context: Any = None) -> Any:
     return EventsExecutor(context=context)
 
 
+class Waker:
+    """Ends an EventsExecutor's spins every ``period_s`` of the steady clock, also while
+    events keep coming.
+
+    rclpy 7.1.6's EventsExecutor returns from ``spin_until_future_complete(f,
+    timeout_sec)`` at the timeout only once its queue is empty (``RunUntil`` in its
+    events_queue.cpp waits for "stopped or not empty", and a non-empty queue wins
+    after the deadline too). A lockstep graph in one process keeps that queue full, so
+    a 0.1 s spin lasted the whole run: its progress bar stood still and a Ctrl-C
+    waited for the run's end (21 s for 60 s of pd_appf in process). Here a steady-clock
+    timer on ``node`` completes the spin's future; its event queues behind those
+    already waiting, so a spin lasts about ``period_s`` plus one queue's worth.
+    """
+
+    def __init__(self, node: Any, period_s: float, *watch: Any) -> None:
+        from rclpy.clock import Clock, ClockType
+        from rclpy.task import Future
+
+        self._make = Future
+        self._future = Future()
+        self._node = node
+        self._timer = node.create_timer(period_s, self._wake,
+                                        clock=Clock(clock_type=ClockType.STEADY_TIME))
+        for future in watch:                # these end the current spin at once
+            future.add_done_callback(lambda _f: self._wake())
+
+    def _wake(self) -> None:
+        if not self._future.done():
+            self._future.set_result(None)
+
+    def spin(self, executor: Any, timeout_s: float) -> None:
+        """Run ``executor``'s events until the next wake-up (or ``timeout_s`` with none
+        waiting)."""
+        self._future = self._make()
+        executor.spin_until_future_complete(self._future, timeout_sec=timeout_s)
+
+    def close(self) -> None:
+        """Remove the timer (the node stays)."""
+        self._node.destroy_timer(self._timer)
+
+
 def spin_until(executor: Any, done: Callable[[], bool], timeout_s: float | None = None,
                context: Any = None, future: Any = None) -> bool:
     """Spin ``executor`` until ``done()`` or ROS shuts down; return ``done()``.
@@ -29,19 +70,24 @@ def spin_until(executor: Any, done: Callable[[], bool], timeout_s: float | None 
     EventsExecutor), and ``done()`` and ``rclpy.ok`` are checked every CHECK_S, not
     after every event: a ``spin_once`` loop spent about 7 % of a busy process on them
     (py-spy). The gain in the graph is within this machine's noise (0.92-1.25x in
-    alternating runs, ``benchmarks/results.md``).
+    alternating runs, ``benchmarks/results.md``). A :class:`Waker` on the executor's
+    first node keeps to CHECK_S in a busy process too.
     ``future`` (optional) ends the wait at once when it completes, e.g. the plant's
     ``done``. The short period keeps SIGINT and SIGTERM responsive.
     """
     import rclpy
-    from rclpy.task import Future
 
-    wake = future if future is not None else Future()
+    watch = [future] if future is not None else []
+    waker = Waker(next(iter(executor.get_nodes())), CHECK_S, *watch)
     deadline = None if timeout_s is None else time.monotonic() + timeout_s
-    while rclpy.ok(context=context) and not done():
-        if deadline is not None and time.monotonic() > deadline:
-            break
-        executor.spin_until_future_complete(wake, timeout_sec=CHECK_S)
+    try:
+        while rclpy.ok(context=context) and not done():
+            if deadline is not None and time.monotonic() > deadline:
+                break
+            waker.spin(executor, CHECK_S)
+    finally:
+        if rclpy.ok(context=context):
+            waker.close()
     return done()
 
 

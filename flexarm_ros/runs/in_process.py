@@ -41,7 +41,7 @@ def _run(p: Plan, request: RunRequest, domain_id: int, progress: Progress | None
     from rclpy.node import Node
     from rclpy.parameter import Parameter
 
-    from flexarm_ros.ros.spin import make_executor
+    from flexarm_ros.ros.spin import Waker, make_executor
 
     ctx = Context()
     use_profile()       # the graph's discovery and heartbeat settings (graph_dds.xml)
@@ -78,12 +78,13 @@ def _run(p: Plan, request: RunRequest, domain_id: int, progress: Progress | None
                 spin_once()
             return PlantSummary(mode="realtime", wall_s=wall), wall, watch.report()
         plant = made["plant_node"]
+        waker = Waker(monitor, 0.1, plant.done)
         start = time.monotonic()
         plant.start()
         while not plant.finished:   # events run in C++ between the 0.1 s checks
             if not rclpy.ok(context=ctx):
                 raise RunError("interrupted")
-            ex.spin_until_future_complete(plant.done, timeout_sec=0.1)
+            waker.spin(ex, 0.1)
             check()
             if request.realtime:
                 check_behind(time.monotonic() - start, p.duration_s)
