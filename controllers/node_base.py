@@ -98,13 +98,12 @@ class ControllerNode(Node):
         when ``command_key_file`` is given (:mod:`flexarm_ros.ros.authority`)."""
         path = declare(self, KeyParams, {"command_key_file": ""}).command_key_file
         self._key = load_key(path) if path else None
-        self._command = (self.advertise(topic), topic.name, joint)
+        self._command = (self.advertise(topic), topic.name, joint, self.get_name())
 
     def send_command(self, ns: int, value: float) -> None:
         """Publish the command for the sample stamped ``ns``."""
-        pub, topic, joint = self._command
-        frame = (sign(self._key, topic, ns, value, self.get_name()) if self._key is not None
-                 else "")
+        pub, topic, joint, name = self._command      # the name, read once (1 % of a run)
+        frame = sign(self._key, topic, ns, value, name) if self._key is not None else ""
         self.send(pub, encode_joint_state(ns, (joint,), effort=(value,), frame_id=frame))
 
     def advertise(self, topic: c.Topic) -> Any:
