@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import re
 import signal
 import subprocess
 import time
+from pathlib import Path
 
 import pytest
 from rclpy.node import Node
@@ -133,10 +135,16 @@ def _wait_mapped(pid: int, library: str, timeout_s: float) -> bool:
     return False
 
 
-def _interrupt(exe: str, when: str | float, settle_s: float = 0.0) -> tuple[int, str]:
+SEGMENT = re.compile(r"/dev/shm/fastrtps_[0-9a-f]{16}\b")
+"""A Fast DDS participant's shared-memory segment (not a domain's shared port file)."""
+
+
+def _interrupt(exe: str, when: str | float, settle_s: float = 0.0,
+               segments: set[str] | None = None) -> tuple[int, str]:
     """Start ``ros2 run flexarm_ros EXE``, send SIGINT after ``when`` seconds, once it
     has logged ``when``, or once it has mapped a library (``mapped:NAME``), and return
-    its exit status and all it printed."""
+    its exit status and all it printed. The Fast DDS segments it had mapped just before
+    the SIGINT go into ``segments`` (alone on its domain, it maps only its own)."""
     import threading
     from pathlib import Path
 
@@ -169,6 +177,8 @@ def _interrupt(exe: str, when: str | float, settle_s: float = 0.0) -> tuple[int,
                 time.sleep(settle_s)
             else:
                 time.sleep(when)
+            if segments is not None:
+                segments.update(SEGMENT.findall(Path(f"/proc/{proc.pid}/maps").read_text()))
             proc.send_signal(signal.SIGINT)
             proc.wait(timeout=30)
         finally:
@@ -184,10 +194,15 @@ def _interrupt(exe: str, when: str | float, settle_s: float = 0.0) -> tuple[int,
 def test_ros2_run_starts_each_controller_and_stops_cleanly_on_sigint(exe: str) -> None:
     # its first log line comes from its constructor; a second later it spins (a SIGINT in
     # the milliseconds between the two can abort the process: noted, not fixed yet)
-    code, err = _interrupt(exe, f"[{exe}]: ", settle_s=1.0)
+    segments: set[str] = set()
+    code, err = _interrupt(exe, f"[{exe}]: ", settle_s=1.0, segments=segments)
     assert code == 0, err
     assert "Traceback" not in err and "[FATAL]" not in err, err
     assert "interrupted while starting" not in err, err
+    # its DDS participant went with it: no shared memory left behind in /dev/shm
+    assert segments, "the node mapped no Fast DDS segment (is SHM off?)"
+    left = sorted(p for p in segments if Path(p).exists())
+    assert not left, f"{exe} left {left}"
 
 
 @pytest.mark.timeout(180)

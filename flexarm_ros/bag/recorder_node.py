@@ -25,7 +25,7 @@ from flexarm_ros.ros.diagnostics import Diagnostics
 from flexarm_ros.ros.gate import wait_for_driver
 from flexarm_ros.ros.params import declare, run_node
 from flexarm_ros.ros.services import serve_trigger
-from flexarm_ros.ros.spin import make_executor, spin_until
+from flexarm_ros.ros.spin import executor_for, spin_until
 
 
 @dataclass(frozen=True)
@@ -135,9 +135,8 @@ class RecorderNode(Node):
 def spin(node: RecorderNode) -> int:
     """Record until ``~/finish`` has drained, or until ROS shuts down; 1 if the bag
     could not be written."""
-    executor = make_executor()
-    executor.add_node(node)
-    spin_until(executor, lambda: node.finished)
+    with executor_for(node) as executor:
+        spin_until(executor, lambda: node.finished)
     return 1 if node.error else 0
 
 

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from typing import Any
 
 CHECK_S = 0.05
@@ -62,6 +63,25 @@ class Waker:
         self._node.destroy_timer(self._timer)
 
 
+@contextmanager
+def executor_for(*nodes: Any) -> Iterator[Any]:
+    """An executor (:func:`make_executor`) spinning ``nodes``, shut down at the end.
+
+    Its shutdown lets the process's ROS context, and so its Fast DDS participant, go:
+    a node process that exited without it left the participant's shared-memory segment
+    in /dev/shm (two files, 0.5 MB, per process and run; 2.8 thousand of them, 1.6 GB,
+    had piled up on this machine), as ``fastdds shm clean`` would otherwise have to
+    remove.
+    """
+    executor = make_executor()
+    for node in nodes:
+        executor.add_node(node)
+    try:
+        yield executor
+    finally:
+        executor.shutdown()
+
+
 def spin_until(executor: Any, done: Callable[[], bool], timeout_s: float | None = None,
                context: Any = None, future: Any = None) -> bool:
     """Spin ``executor`` until ``done()`` or ROS shuts down; return ``done()``.
@@ -93,10 +113,9 @@ def spin_until(executor: Any, done: Callable[[], bool], timeout_s: float | None 
 
 def spin_node(node: Any) -> int:
     """Spin a controller node until ROS shuts down (Ctrl-C, SIGTERM); return 0."""
-    executor = make_executor()
-    executor.add_node(node)
     try:
-        spin_until(executor, lambda: False)
+        with executor_for(node) as executor:
+            spin_until(executor, lambda: False)
     finally:
         rejected = getattr(node, "rejections", None)
         if rejected is not None and rejected.total:
@@ -109,10 +128,10 @@ def spin_run(node: Any) -> int:
     with no end; flush its topics, write its summary, log it, and return its exit
     status. ``node`` has ``finished``, ``done`` (a Future), ``topics.flush()``,
     ``write_summary() -> str`` and ``run.summary.exit_status``."""
-    (executor := make_executor()).add_node(node)
     try:
-        spin_until(executor, lambda: node.finished, future=node.done)
-        node.topics.flush()
+        with executor_for(node) as executor:
+            spin_until(executor, lambda: node.finished, future=node.done)
+            node.topics.flush()
     finally:
         node.get_logger().info(node.write_summary())
     return int(node.run.summary.exit_status)

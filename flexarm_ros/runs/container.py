@@ -35,13 +35,11 @@ def build(names: list[str]) -> list[Any]:
 def spin(nodes: list[Any]) -> int:
     """Spin the nodes in one executor until ROS shuts down or the recorder has closed;
     1 if the recorder could not write its bag."""
-    from flexarm_ros.ros.spin import make_executor, spin_until
+    from flexarm_ros.ros.spin import executor_for, spin_until
 
-    executor = make_executor()
-    for node in nodes:
-        executor.add_node(node)
     recorder = next((n for n in nodes if n.get_name() == "recorder_node"), None)
-    spin_until(executor, lambda: recorder is not None and recorder.finished)
+    with executor_for(*nodes) as executor:
+        spin_until(executor, lambda: recorder is not None and recorder.finished)
     return 1 if recorder is not None and recorder.error else 0
 
 
