@@ -5,9 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
-from typing import Any
-
-from tqdm import tqdm
+from typing import TYPE_CHECKING, Any
 
 from flexarm_ros.commands.paths import output_dir
 from flexarm_ros.model.paths import default_bag_root, default_config
@@ -17,6 +15,9 @@ from flexarm_ros.runs import orchestrator
 from flexarm_ros.runs.graph import LOOP_NODES
 from flexarm_ros.runs.orchestrator import RunRequest, RunResult
 from flexarm_ros.runs.scenarios import MAX_DURATION_S, load_scenario
+
+if TYPE_CHECKING:
+    from tqdm import tqdm
 
 PLANTS = {"paper": {}, "full": {"plant": {"modes": "all"}}}
 """--plant: the paper's truncation (rigid + 2 modes, from the config) or the full FE."""
@@ -145,7 +146,9 @@ def run(args: argparse.Namespace) -> int:
         nonlocal bar
         if args.json:
             return
-        if bar is None:
+        if bar is None:        # tqdm imported here, after the first sample (56 ms)
+            from tqdm import tqdm
+
             bar = tqdm(total=round(total, 3), unit="sim s", leave=False,
                        bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} sim s [{elapsed}]")
         step = round(min(t, bar.total), 3) - bar.n
