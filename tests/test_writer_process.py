@@ -150,6 +150,26 @@ def test_a_directory_that_cannot_be_made_is_one_clear_error(tmp_path: Path) -> N
 
 
 @pytest.mark.timeout(60)
+def test_a_bag_file_the_child_cannot_open_is_one_clear_error(tmp_path: Path) -> None:
+    """The child's start is not waited for (the caller goes on at once), so a failure
+    of the child itself (here its .mcap path is a directory) surfaces at the first
+    batch or at close: one line, the child's own, and no child left running."""
+    (tmp_path / "run" / "run_0.mcap").mkdir(parents=True)
+    w = None
+    with pytest.raises(BagWriteError) as err:
+        w = BagWriterProcess(tmp_path / "run", chunk_bytes=16 * 1024)
+        for topic in TOPICS:
+            w.add_topic(topic)
+        for topic, data, ns in _messages(10):
+            w.write(topic, data, ns)
+        w.close()
+    text = str(err.value)
+    assert "\n" not in text and str(tmp_path / "run") in text, text
+    assert "Is a directory" in text, text
+    assert w is not None and w._proc.poll() is not None         # the child has ended
+
+
+@pytest.mark.timeout(60)
 def test_the_recorder_rejects_an_unwritable_bag_dir_in_one_line(tmp_path: Path) -> None:
     from flexarm_ros.runs.domains import allocate_domain
     from flexarm_ros.runs.orchestrator import child_env

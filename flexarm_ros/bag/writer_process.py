@@ -56,6 +56,11 @@ class BagWriterProcess:
         self._batch: list[tuple[str, bytes, int]] = []
         self._batch_size = batch
         self._closed = False
+        try:                            # the usual failure, said before any child starts
+            self.directory.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise BagWriteError(f"cannot write a bag in {self.directory}: "
+                                f"{exc.strerror or exc}") from None
         self._proc = subprocess.Popen(
             [sys.executable, "-m", "flexarm_ros.bag.writer_process", str(self.directory),
              str(chunk_bytes)],
@@ -63,10 +68,21 @@ class BagWriterProcess:
             cwd=_CODE_ROOT)             # ``-m`` imports from the cwd first: this very code
         assert self._proc.stdin is not None and self._proc.stdout is not None
         self._stdin = self._proc.stdin
+        self._ready = False
+        """The child said ``ready``. Its start (0.12 s, a Python process) is not waited
+        for here but at the first batch: what is sent before queues in the pipe."""
+
+    def _wait_ready(self) -> None:
+        """Wait for the child's ``ready`` (once); its one-line error if it failed."""
+        if self._ready:
+            return
+        assert self._proc.stdout is not None
         line = self._proc.stdout.readline()     # the child exits at once on a bad path
         if line != READY:
+            self._closed = True
             self._proc.wait(timeout=START_TIMEOUT_S)
             raise BagWriteError(self._reason())
+        self._ready = True
 
     @property
     def message_count(self) -> int:
@@ -90,6 +106,7 @@ class BagWriterProcess:
         """Hand the queued messages to the child (call it from a timer when idle)."""
         if self._batch:
             batch, self._batch = self._batch, []
+            self._wait_ready()
             self._send(("batch", batch))
 
     def close(self) -> None:
@@ -98,6 +115,7 @@ class BagWriterProcess:
             return
         try:
             self.flush()
+            self._wait_ready()
             self._send(("close",))
         finally:
             self._closed = True
