@@ -169,3 +169,43 @@ def test_bad_replay_options_are_one_line_and_exit_2(bag: Path, args: list[str],
     assert res.returncode == 2
     assert message in res.stderr
     assert len(res.stderr.strip().splitlines()) == 1, res.stderr
+
+
+def test_a_late_reader_is_named_once_its_node_name_has_arrived() -> None:
+    """rclpy reports a reader before its node's name (that comes on a discovery topic of
+    its own), as '_NODE_NAME_UNKNOWN_'. The warning waits for the name, and keeps the
+    time the reader was first seen; a name that never comes is said as it is."""
+    from types import SimpleNamespace
+
+    from rclpy.qos import DurabilityPolicy
+
+    from flexarm_ros.runs.replay import UNKNOWN_NODE, Playback, _Readers
+
+    names = {"t": []}
+    pub = SimpleNamespace(get_subscription_count=lambda: len(names["t"]))
+    node = SimpleNamespace(get_subscriptions_info_by_topic=lambda topic: [
+        SimpleNamespace(node_name=n, qos_profile=SimpleNamespace(
+            durability=DurabilityPolicy.VOLATILE)) for n in names["t"]])
+    out = Playback()
+    readers = _Readers(node, {"t": pub}, out)
+    assert out.warnings == ["t: no reader when the replay began"]
+    names["t"] = [UNKNOWN_NODE]                  # matched, name not known yet
+    readers.check(1.0)
+    readers.check(1.5)
+    assert len(out.warnings) == 1
+    names["t"] = ["late_reader"]
+    readers.check(2.0)
+    readers.finish(3.0, lambda: None)
+    assert out.warnings[1:] == [
+        "t: a reader (late_reader) joined 1.00 s into the replay and missed what went before"]
+    names["u"] = []
+    pub_u = SimpleNamespace(get_subscription_count=lambda: len(names["u"]))
+    out2 = Playback()
+    never = _Readers(SimpleNamespace(get_subscriptions_info_by_topic=lambda topic: [
+        SimpleNamespace(node_name=UNKNOWN_NODE, qos_profile=SimpleNamespace(
+            durability=DurabilityPolicy.VOLATILE))] * len(names[topic])), {"u": pub_u}, out2)
+    names["u"] = [UNKNOWN_NODE]
+    never.check(0.5)
+    never.finish(0.6, lambda: None)
+    assert out2.warnings[-1] == (f"u: a reader ({UNKNOWN_NODE}) joined 0.50 s into the "
+                                 "replay and missed what went before")

@@ -139,6 +139,13 @@ def playlist(bag: Path, options: ReplayOptions) -> Playlist:
     return Playlist(_cut(items, lo, hi, options.clock), types, total)
 
 
+UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
+"""What rclpy names a reader whose node it has not learnt yet (a node's name arrives on
+its own discovery topic, after its endpoints)."""
+NAME_WAIT_S = 2.0
+"""How long the last check waits for a late reader's node name."""
+
+
 class _Readers:
     """The readers of each topic as playing began, and who joined after."""
 
@@ -146,26 +153,47 @@ class _Readers:
         self.node, self.publishers, self.out = node, publishers, out
         self.counts = {t: p.get_subscription_count() for t, p in publishers.items()}
         self.late: set[str] = set()
+        self.joined_s: dict[str, float] = {}
+        """When a late reader was first seen, per topic, while its name is unknown."""
         for topic, n in sorted(self.counts.items()):
             if n == 0 and topic != c.CLOCK_TOPIC.name:
                 out.warnings.append(f"{topic}: no reader when the replay began")
 
-    def check(self, elapsed_s: float) -> None:
-        """Warn once per topic about a volatile reader that matched after the start."""
+    def check(self, elapsed_s: float, final: bool = False) -> None:
+        """Warn once per topic about a volatile reader that matched after the start,
+        named by its node; a name not known yet is asked for again at the next check
+        (``final``: this one)."""
         from rclpy.qos import DurabilityPolicy
 
         for topic, pub in self.publishers.items():
             n = pub.get_subscription_count()
-            if n <= self.counts[topic] or topic in self.late:
+            if (n <= self.counts[topic] and topic not in self.joined_s) or topic in self.late:
                 continue
-            self.counts[topic] = n
             volatile = [i.node_name for i in self.node.get_subscriptions_info_by_topic(topic)
                         if i.qos_profile.durability == DurabilityPolicy.VOLATILE]
-            if volatile:
-                self.late.add(topic)
-                self.out.warnings.append(
-                    f"{topic}: a reader ({', '.join(sorted(set(volatile)))}) joined "
-                    f"{elapsed_s:.2f} s into the replay and missed what went before")
+            if not volatile:
+                self.counts[topic] = n
+                continue
+            joined = self.joined_s.setdefault(topic, elapsed_s)
+            if UNKNOWN_NODE in volatile and not final:
+                continue                            # its name has not arrived yet
+            self.counts[topic] = n
+            self.late.add(topic)
+            self.out.warnings.append(
+                f"{topic}: a reader ({', '.join(sorted(set(volatile)))}) joined "
+                f"{joined:.2f} s into the replay and missed what went before")
+
+    def finish(self, elapsed_s: float, spin_once: Callable[[], None]) -> None:
+        """The last check, once a late reader's name has arrived (or NAME_WAIT_S)."""
+        deadline = time.monotonic() + NAME_WAIT_S
+        while self._unnamed() and time.monotonic() < deadline:
+            spin_once()
+        self.check(elapsed_s, final=True)
+
+    def _unnamed(self) -> bool:
+        return any(UNKNOWN_NODE in (i.node_name for i in
+                                    self.node.get_subscriptions_info_by_topic(topic))
+                   for topic in self.joined_s if topic not in self.late)
 
 
 def play(node: Any, spin_once: Callable[[], None], bag: Path, options: ReplayOptions,
@@ -220,7 +248,7 @@ def play(node: Any, spin_once: Callable[[], None], bag: Path, options: ReplayOpt
                 progress(out.sent, plan.total)
     for pub in writers:
         pub.wait_for_all_acked(Duration(seconds=10))
-    readers.check(time.monotonic() - start_wall)
+    readers.finish(time.monotonic() - start_wall, spin_once)
     out.wall_s = time.monotonic() - start_wall
     out.bag_s = ((last_log - first_log) * 1e-9
                  if first_log is not None and last_log is not None else 0.0)
