@@ -101,6 +101,10 @@ def test_identify_a_foreign_driver_and_damp_it_with_the_identified_ppf(tmp_path:
         late = ident["command_lateness_ms"]
         assert 0 <= late["median"] <= late["p99"] <= late["max"]
         assert isinstance(ident["stamp_gaps"], int)
+        # the bag begins before the chirp (the fit takes its record as starting from rest)
+        applied = read_run(Path(ident["bag"])).series["/flexarm/pzt/sensor"].get(
+            "pzt_actuator/effort")
+        assert applied[0] == 0.0, f"the bag began with {applied[0]:+.3f} V applied"
         modal = tmp_path / "modal.yaml"
         fit = flexarm(env, "identify", ident["bag"], "--out", str(modal))
         print("identified", [(m["frequency_hz"], m["static_gain_vv"]) for m in fit["modes"]],

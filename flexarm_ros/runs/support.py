@@ -124,10 +124,15 @@ def call_service(node: Any, spin_once: Callable[[], None], name: str, timeout_s:
 
 def start_external(node: Any, spin_once: Callable[[], None], nodes: list[NodeSpec]) -> None:
     """A run against a driver already running starts now: the recorder records from here,
-    and the shaper's reference and the excitation take this as t = 0 (``~/start``)."""
-    for n in nodes:
-        if n.name in STARTED:
-            call_service(node, spin_once, f"/{n.name}/start")
+    and the shaper's reference and the excitation take this as t = 0 (``~/start``).
+
+    The recorder is started first. Each call waits for its answer, which took up to a
+    second on a loaded machine; with the recorder last, the bag began after the chirp
+    had (-1.8 V at its first sample), and ``flexarm identify``, which fits its record
+    as starting from rest, came out biased."""
+    started = [n for n in nodes if n.name in STARTED]
+    for n in sorted(started, key=lambda n: n.name != "recorder_node"):
+        call_service(node, spin_once, f"/{n.name}/start")
 
 
 def say_waiting(domain_id: int) -> Callable[[int, bool, list[str]], None]:
