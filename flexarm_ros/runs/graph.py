@@ -128,9 +128,11 @@ SIGNED = ("plant_node", "pd_node", "ppf_node", "excitation_node", "recorder_node
 recorder check (:mod:`flexarm_ros.ros.authority`)."""
 CHECKING = ("plant_node", "recorder_node")
 """The nodes that check the commanders' signatures (``allowed_commanders``)."""
-STARTED = ("shaper_node", "excitation_node", "recorder_node")
-"""The nodes with a ``~/start`` service: the time origin (the reference, the chirp) and
-the recording of a run against a driver that is already running."""
+STARTED = ("recorder_node", "shaper_node", "excitation_node")
+"""The nodes with a ``~/start`` service: the recording and the time origin (the
+reference, the chirp) of a run against a driver that is already running, in the order
+they are started: the recorder first, so that its bag begins before the chirp does
+(:func:`flexarm_ros.runs.support.start_external`)."""
 
 
 def expected_subscribers(name: str, names: list[str]) -> str:

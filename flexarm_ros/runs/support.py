@@ -126,13 +126,15 @@ def start_external(node: Any, spin_once: Callable[[], None], nodes: list[NodeSpe
     """A run against a driver already running starts now: the recorder records from here,
     and the shaper's reference and the excitation take this as t = 0 (``~/start``).
 
-    The recorder is started first. Each call waits for its answer, which took up to a
-    second on a loaded machine; with the recorder last, the bag began after the chirp
-    had (-1.8 V at its first sample), and ``flexarm identify``, which fits its record
-    as starting from rest, came out biased."""
-    started = [n for n in nodes if n.name in STARTED]
-    for n in sorted(started, key=lambda n: n.name != "recorder_node"):
-        call_service(node, spin_once, f"/{n.name}/start")
+    The recorder is started first (:data:`STARTED` is in start order). Each call waits
+    for its answer, which took up to a second on a loaded machine; with the recorder
+    last, the bag began after the chirp had (-1.8 V at its first sample), and
+    ``flexarm identify``, which fits its record as starting from rest, came out
+    biased."""
+    present = {n.name for n in nodes}
+    for name in STARTED:                    # in its order: the recorder first
+        if name in present:
+            call_service(node, spin_once, f"/{name}/start")
 
 
 def say_waiting(domain_id: int) -> Callable[[int, bool, list[str]], None]:
