@@ -146,27 +146,36 @@ def propagate(m: PlantMatrices, s: PlantState, torque: float, voltage: float) ->
 
 
 @kernel
-def coulomb(m: PlantMatrices, rig: RigConstants, s: PlantState) -> float:
-    """The hub's Coulomb friction torque [N m] over the step ``scratch`` holds.
+def with_coulomb(m: PlantMatrices, rig: RigConstants, s: PlantState, torque: float) -> float:
+    """The net torque on the hub [N m]: the drive's ``torque`` and the Coulomb friction,
+    over the step ``scratch`` holds without the hub's torque.
 
-    Sliding, it opposes the rate: ``-F_c sign(theta')``, while the rate at the next
-    sample keeps its sign. Otherwise the hub sticks (or stops within the step): the
-    friction is the torque that makes the next sample's rate zero, as long as it is
-    within +-F_c; beyond that the hub breaks away against the full F_c.
+    Sliding, the friction opposes the rate: ``torque - F_c sign(theta')``, while the
+    rate at the next sample keeps its sign. Otherwise the hub sticks (or stops within
+    the step): the net torque is the one that makes the next sample's rate zero, as long
+    as the friction that takes is within +-F_c; beyond that the hub breaks away against
+    the full F_c. The holding torque is computed as such (not as the drive's torque less
+    a friction that cancels it), so a hub at rest stays exactly at rest: the
+    cancellation left 1e-24 rad of creep with some BLAS kernels' matrices.
     """
     c, x, scratch = m.c, s.x, s.scratch
     rate = 0.0
-    ahead = 0.0
+    free = 0.0
     gain = 0.0
     for i in range(x.size):
         rate += c[1, i] * x[i]
-        ahead += c[1, i] * scratch[i]
+        free += c[1, i] * scratch[i]
         gain += c[1, i] * m.b_tau[i]
     if abs(rate) > MOVING_RAD_S:
-        kinetic = -rig.coulomb if rate > 0.0 else rig.coulomb
-        if (ahead + gain * kinetic) * rate > 0.0:
-            return kinetic
-    return min(max(-ahead / gain, -rig.coulomb), rig.coulomb)
+        sliding = torque - rig.coulomb if rate > 0.0 else torque + rig.coulomb
+        if (free + gain * sliding) * rate > 0.0:
+            return sliding
+    holding = -free / gain
+    if holding > torque + rig.coulomb:
+        return torque + rig.coulomb
+    if holding < torque - rig.coulomb:
+        return torque - rig.coulomb
+    return holding
 
 
 @kernel
@@ -193,11 +202,13 @@ def advance(m: PlantMatrices, limits: PlantLimits, rig: RigConstants, s: PlantSt
         s.v_line[head], v = v, s.v_line[head]
         sc.line_head = (head + 1) % rig.delay
     hub = tau + s.torque_noise[sc.k - sc.block_start] if rig.noisy else tau
-    propagate(m, s, hub, v)
     if rig.coulomb > 0.0:
-        friction = coulomb(m, rig, s)
+        propagate(m, s, 0.0, v)
+        net = with_coulomb(m, rig, s, hub)
         for i in range(s.x.size):
-            s.scratch[i] += m.b_tau[i] * friction
+            s.scratch[i] += m.b_tau[i] * net
+    else:
+        propagate(m, s, hub, v)
     s.x[:] = s.scratch
     if rig.encoder_step > 0.0:
         angle = 0.0
