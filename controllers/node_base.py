@@ -20,7 +20,7 @@ from flexarm_ros.ros import contract as c
 from flexarm_ros.ros.authority import KeyParams, load_key, sign
 from flexarm_ros.ros.cdr import JointStateData, cdr_stamp_ns, encode_joint_state
 from flexarm_ros.ros.diagnostics import Diagnostics, Health, input_health
-from flexarm_ros.ros.gate import MatchGate
+from flexarm_ros.ros.gate import MatchGate, unheard_inputs
 from flexarm_ros.ros.inputs import RejectionLog, subscribe_joint_states
 from flexarm_ros.ros.messages import MessageError
 from flexarm_ros.ros.params import (
@@ -31,7 +31,7 @@ from flexarm_ros.ros.params import (
     declare_config_file,
 )
 from flexarm_ros.ros.realtime import schedule
-from flexarm_ros.ros.services import serve_trigger
+from flexarm_ros.ros.services import serve_check, serve_trigger
 
 T = TypeVar("T")
 
@@ -53,11 +53,21 @@ class ControllerNode(Node):
         self.diagnostics = Diagnostics(self, self.health, lockstep=self.sync.lockstep)
         """``/diagnostics`` once a second; ``rate_hz`` counts what :meth:`send` sends."""
         schedule(self)
+        serve_check(self, "~/ready", self.ready)
 
     def health(self, last: dict[str, int]) -> Health:
         """This node's report on ``/diagnostics``: rejected inputs and the e-stop; a node
         adds its own values (``last`` keeps counts between reports)."""
         return input_health(self.rejections, self.estopped, last)
+
+    def ready(self) -> tuple[bool, str]:
+        """``~/ready`` (std_srvs/Trigger): whether each input this node takes from the
+        plant's side (the hub state, the sensor voltage) has matched a publisher; a run
+        against a driver waits for it on every node before it starts."""
+        unheard = unheard_inputs(self)
+        if unheard:
+            return False, "no publisher has matched yet on " + ", ".join(unheard)
+        return True, "every input from the plant's side has matched a publisher"
 
     def serve_start(self) -> None:
         """Offer ``~/start`` (std_srvs/Trigger): with ``wait_start`` the time origin is the

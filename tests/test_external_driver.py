@@ -131,6 +131,12 @@ def test_identify_a_foreign_driver_and_damp_it_with_the_identified_ppf(tmp_path:
           f"flag {flag}, estimates {runs['pd_appf']['estimates_hz']}, lateness "
           f"{runs['pd_appf']['command_lateness_ms']}, steps {runs['pd_appf']['steps']}")
     logs = _log_tails(runs["pd_appf"]["bag"])      # what the nodes said, if it fails
+    # the run began once each node heard the driver: the estimator's first answer is
+    # to one of the bag's first samples (it matched 0.5 s late once, and flagged nothing)
+    series = read_run(Path(runs["pd_appf"]["bag"])).series
+    first_hub, first_estimate = series["/flexarm/hub/state"].t[0], series[
+        "/flexarm/rls/estimates"].t[0]
+    assert first_estimate - first_hub <= 10 / RATE, (first_hub, first_estimate)
     assert appf * 10 <= pd, logs
     assert flag is not None and 0.0 < flag <= 15.0, logs    # counted from the slew's start
     np.testing.assert_allclose(runs["pd_appf"]["estimates_hz"], FREQS, rtol=1e-2,

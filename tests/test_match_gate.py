@@ -154,3 +154,66 @@ def test_the_lockstep_plant_sends_its_first_sample_only_once_matched() -> None:
             stop.set()
             reader.join(timeout=10)
             plant.destroy_node()
+
+
+def _late_publishers(domain_id: int, delay_s: float, stop: threading.Event) -> None:
+    """In its own participant, after ``delay_s``, publishers of the plant's outputs (a
+    driver that comes up late)."""
+    time.sleep(delay_s)
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain_id)
+    node = Node("late_driver", context=ctx)
+    for topic in (c.HUB_STATE, c.PZT_SENSOR_TOPIC):
+        node.create_publisher(c.message_class(topic.type_name), topic.name,
+                              c.qos_profile(topic.qos))
+    stop.wait(30)
+    node.destroy_node()
+    ctx.try_shutdown()
+
+
+@pytest.mark.timeout(90)
+def test_ready_answers_once_the_plants_side_has_matched_and_runs_wait_for_it() -> None:
+    from std_srvs.srv import Trigger
+
+    from controllers.rls_node import RlsNode
+    from flexarm_ros.runs.graph import node_spec
+    from flexarm_ros.runs.support import RunError, call_service, wait_hearing
+
+    stop = threading.Event()
+    with ros_context() as (ctx, domain):
+        rls = RlsNode(context=ctx)
+        asker = Node("asker", context=ctx)
+        ex = executor_for(ctx, rls, asker)
+
+        def spin_once() -> None:
+            ex.spin_once(timeout_sec=0.02)
+
+        nodes = [node_spec(n, {}) for n in ("rls_node", "recorder_node")]
+        driver = threading.Thread(target=_late_publishers, args=(domain, 1.0, stop))
+        try:
+            answer = call_service(asker, spin_once, "/rls_node/ready")
+            assert isinstance(answer, Trigger.Response) and not answer.success
+            # the RLS takes both of the plant's outputs; nothing publishes them yet
+            assert answer.message == ("no publisher has matched yet on "
+                                      "/flexarm/hub/state, /flexarm/pzt/sensor")
+            t0 = time.monotonic()
+            with pytest.raises(RunError) as err:
+                wait_hearing(asker, spin_once, nodes, timeout_s=0.3)
+            assert 0.3 <= time.monotonic() - t0 < 5.0
+            assert str(err.value) == ("rls_node has not heard the plant's side in 0.3 s: no "
+                                      "publisher has matched yet on /flexarm/hub/state, "
+                                      "/flexarm/pzt/sensor")
+            driver.start()
+            t1 = time.monotonic()
+            wait_hearing(asker, spin_once, nodes, timeout_s=20.0)
+            assert time.monotonic() - t1 >= 0.9          # it waited for the late driver
+            assert call_service(asker, spin_once, "/rls_node/ready").success
+            assert all(s.get_publisher_count() == 1 for s in rls.subscriptions
+                       if s.topic_name in (c.HUB_STATE.name, c.PZT_SENSOR_TOPIC.name))
+        finally:
+            stop.set()
+            if driver.is_alive():
+                driver.join(timeout=10)
+            ex.shutdown()
+            for n in (rls, asker):
+                n.destroy_node()

@@ -64,18 +64,23 @@ class MatchGate:
                     for pub, n in missing) + f" after {self._timeout_s:g} s")
 
 
+def unheard_inputs(node: Any) -> list[str]:
+    """The topics of the plant's side (the hub state, the sensor voltage) that ``node``
+    subscribes to and that no publisher has matched yet, in name order."""
+    from flexarm_ros.ros.contract import HUB_STATE, PZT_SENSOR_TOPIC
+
+    wanted = (HUB_STATE.name, PZT_SENSOR_TOPIC.name)
+    return sorted({s.topic_name for s in node.subscriptions
+                   if s.topic_name in wanted and s.get_publisher_count() == 0})
+
+
 def wait_for_driver(node: Any, timeout_s: float = MATCH_TIMEOUT_S) -> bool:
     """Wait until ``node``'s subscriptions to the hub state and the sensor voltage have
     matched a publisher (a driver's): the orchestrator seeing every endpoint does not
     mean that this process's readers have matched them, and a recorder that opened its
     window before lost the first 0.7-1.4 s of a driver that keeps Fast DDS's 3 s
     announcements. Return whether they did within ``timeout_s``."""
-    from flexarm_ros.ros.contract import HUB_STATE, PZT_SENSOR_TOPIC
-
-    wanted = (HUB_STATE.name, PZT_SENSOR_TOPIC.name)
-    subscriptions = [s for s in node.subscriptions if s.topic_name in wanted]
-    return wait_until(lambda: all(s.get_publisher_count() > 0 for s in subscriptions),
-                      timeout_s)
+    return wait_until(lambda: not unheard_inputs(node), timeout_s)
 
 
 def wait_until(done: Callable[[], bool], timeout_s: float) -> bool:

@@ -1,4 +1,5 @@
-"""Trigger services (``std_srvs/Trigger``) of the nodes: ``~/start``, ``~/finish``."""
+"""Trigger services (``std_srvs/Trigger``) of the nodes: ``~/start``, ``~/finish``,
+``~/ready``."""
 
 from __future__ import annotations
 
@@ -14,6 +15,18 @@ def serve_trigger(node: Any, name: str, act: Callable[[], str]) -> Any:
     def on_call(_request: Any, response: Any) -> Any:
         response.message = act()
         response.success = True
+        return response
+
+    return node.create_service(Trigger, name, on_call)
+
+
+def serve_check(node: Any, name: str, check: Callable[[], tuple[bool, str]]) -> Any:
+    """Offer ``name`` on ``node``: each call answers what ``check`` returns, (success,
+    message), at once (a caller that needs success asks again)."""
+    from std_srvs.srv import Trigger
+
+    def on_call(_request: Any, response: Any) -> Any:
+        response.success, response.message = check()
         return response
 
     return node.create_service(Trigger, name, on_call)

@@ -20,6 +20,7 @@ from flexarm_ros.runs.support import (
     say_waiting,
     start_external,
     wait_for_graph,
+    wait_hearing,
     watch_external,
 )
 
@@ -77,6 +78,8 @@ def _run(p: Plan, request: RunRequest, domain_id: int, progress: Progress | None
             while not recorder.finished:
                 spin_once()
             return PlantSummary(mode="realtime", wall_s=wall), wall, watch.report()
+        if request.realtime:             # the plant's samples go out from its start
+            wait_hearing(monitor, spin_once, p.nodes)
         plant = made["plant_node"]
         waker = Waker(monitor, 0.1, plant.done)
         start = time.monotonic()

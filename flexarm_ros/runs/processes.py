@@ -41,6 +41,7 @@ from flexarm_ros.runs.support import (
     say_waiting,
     start_external,
     wait_for_graph,
+    wait_hearing,
     watch_external,
 )
 
@@ -197,6 +198,8 @@ def _run(p: Plan, request: RunRequest, domain_id: int, progress: Progress | None
             wall = watch_external(p.duration_s, alive, spin_poll, progress)
             summary = PlantSummary(mode="realtime", wall_s=wall)
         else:
+            if request.realtime:         # the plant's samples go out from its start
+                wait_hearing(monitor, spin_once, p.nodes)
             call_service(monitor, spin_once, "/plant_node/start")
             if progress is not None:
                 follow_clock()

@@ -15,13 +15,18 @@ from typing import Any
 from controllers.config import Config
 from flexarm_ros.model.plant_io import PlantSummary
 from flexarm_ros.ros import contract as c
-from flexarm_ros.runs.graph import STARTED, NodeSpec, expected_connections
+from flexarm_ros.runs.graph import NODE_TOPICS, STARTED, NodeSpec, expected_connections
 
 GRACE_S = 3.0
 POLL_S = 0.05
 POST_FAILURE_S = 0.2
 """Realtime: how long the plant and the recorder run on after a node failed [s], so the
 bag shows the plant's watchdog at work."""
+
+HEARING_TIMEOUT_S = 10.0
+"""How long a run waits for each node to have matched the plant's (or a driver's)
+publishers before it starts [s]."""
+_PLANT_SIDE = (c.HUB_STATE.name, c.PZT_SENSOR_TOPIC.name)
 
 Progress = Callable[[float], None]
 
@@ -105,12 +110,22 @@ def wait_for_graph(node: Any, spin_once: Callable[[], None], nodes: list[NodeSpe
                     + ("; ".join(missing) if missing else "no /plant_node/start service"))
 
 
-def call_service(node: Any, spin_once: Callable[[], None], name: str, timeout_s: float = 10.0
-                 ) -> None:
+SERVICE_TIMEOUT_S = 10.0
+"""How long a service call waits for the service and its answer [s]."""
+
+
+def call_service(node: Any, spin_once: Callable[[], None], name: str,
+                 timeout_s: float = SERVICE_TIMEOUT_S) -> Any:
+    """Call the Trigger service ``name`` and return its answer."""
     from std_srvs.srv import Trigger
 
     client = node.create_client(Trigger, name)
-    deadline = time.monotonic() + timeout_s
+    return _ask(client, spin_once, name, time.monotonic() + timeout_s)
+
+
+def _ask(client: Any, spin_once: Callable[[], None], name: str, deadline: float) -> Any:
+    from std_srvs.srv import Trigger
+
     while not client.service_is_ready():
         if time.monotonic() > deadline:
             raise RunError(f"service {name} is not available")
@@ -120,17 +135,46 @@ def call_service(node: Any, spin_once: Callable[[], None], name: str, timeout_s:
         if time.monotonic() > deadline:
             raise RunError(f"service {name} did not answer")
         spin_once()
+    return future.result()
+
+
+def wait_hearing(node: Any, spin_once: Callable[[], None], nodes: list[NodeSpec],
+                 timeout_s: float = HEARING_TIMEOUT_S) -> None:
+    """Ask ``~/ready`` of each controller node that takes the plant's outputs until it
+    answers success: its own readers have matched the publishers, so it hears the run
+    from its first sample. Discovery showing every endpoint (:func:`wait_for_graph`)
+    does not mean that: against a driver, an RLS node matched 0.5 s after the run began,
+    missed the start of the slew and raised no flag."""
+    from std_srvs.srv import Trigger
+
+    deadline = time.monotonic() + timeout_s
+    for spec in nodes:
+        if spec.name == "recorder_node" or not set(_PLANT_SIDE) & set(NODE_TOPICS[spec.name][1]):
+            continue
+        name = f"/{spec.name}/ready"
+        client = node.create_client(Trigger, name)
+        while not (answer := _ask(client, spin_once, name,
+                                  time.monotonic() + SERVICE_TIMEOUT_S)).success:
+            if time.monotonic() > deadline:
+                raise RunError(f"{spec.name} has not heard the plant's side in "
+                               f"{timeout_s:g} s: {answer.message}")
+            pause = time.monotonic() + POLL_S
+            while time.monotonic() < pause:
+                spin_once()
+        node.destroy_client(client)
 
 
 def start_external(node: Any, spin_once: Callable[[], None], nodes: list[NodeSpec]) -> None:
-    """A run against a driver already running starts now: the recorder records from here,
-    and the shaper's reference and the excitation take this as t = 0 (``~/start``).
+    """A run against a driver already running starts now, once each node hears the
+    driver (:func:`wait_hearing`): the recorder records from here, and the shaper's
+    reference and the excitation take this as t = 0 (``~/start``).
 
     The recorder is started first (:data:`STARTED` is in start order). Each call waits
     for its answer, which took up to a second on a loaded machine; with the recorder
     last, the bag began after the chirp had (-1.8 V at its first sample), and
     ``flexarm identify``, which fits its record as starting from rest, came out
     biased."""
+    wait_hearing(node, spin_once, nodes)
     present = {n.name for n in nodes}
     for name in STARTED:                    # in its order: the recorder first
         if name in present:
