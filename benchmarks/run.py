@@ -32,6 +32,19 @@ SECTIONS = ("commands", "core", "graph", "realtime", "scaling", "recorder", "pro
             "replay")
 
 
+def cpu() -> str:
+    """The CPU's model name and widest vector unit (figures differ by ~2x between the
+    machines this workplace lends: an AVX2 EPYC ran the graph 1.8x slower than the
+    machine before it)."""
+    info = Path("/proc/cpuinfo").read_text() if Path("/proc/cpuinfo").is_file() else ""
+    name = next((line.split(":", 1)[1].strip() for line in info.splitlines()
+                 if line.startswith("model name")), platform.processor() or "unknown CPU")
+    flags = set(next((line.split(":", 1)[1].split() for line in info.splitlines()
+                      if line.startswith("flags")), []))
+    vector = "AVX-512" if "avx512f" in flags else "AVX2" if "avx2" in flags else "no AVX2"
+    return f"{name} ({vector}, {os.cpu_count()} cores)"
+
+
 def machine() -> list[str]:
     """The machine the figures come from."""
     from importlib.metadata import version
@@ -39,7 +52,8 @@ def machine() -> list[str]:
     import rclpy  # noqa: F401 - its version is the wheel's
 
     return ["## Machine", "",
-            f"- {os.cpu_count()} cores, {platform.machine()}, {platform.system()} "
+            "The latest run's; each section says when and where it was measured.", "",
+            f"- {cpu()}, {platform.machine()}, {platform.system()} "
             f"{platform.release()}",
             f"- Python {platform.python_version()}, numpy {numpy.__version__}, scipy "
             f"{scipy.__version__}, rclpy {version('ros-jazzy-rclpy')}, RMW Fast DDS",
@@ -107,7 +121,9 @@ def main(argv: list[str]) -> int:
         t0 = time.perf_counter()
         print(f"benchmark {name} ...", flush=True)
         lines = steps[name]()
-        out += [*lines[:2], f"Command: `python benchmarks/run.py {name}`", "", *lines[2:]]
+        out += [*lines[:2], f"Command: `python benchmarks/run.py {name}`", "",
+                f"Measured {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())} on {cpu()}.",
+                "", *lines[2:]]
         print(f"  {time.perf_counter() - t0:.0f} s", flush=True)
         rest = [line for n in SECTIONS if n in kept for line in kept[n]]
         (HERE / "results.md").write_text("\n".join(out + rest))  # a failure keeps these
