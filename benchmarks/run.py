@@ -34,8 +34,8 @@ SECTIONS = ("commands", "core", "graph", "realtime", "scaling", "recorder", "pro
 
 def cpu() -> str:
     """The CPU's model name and widest vector unit (figures differ by ~2x between the
-    machines this workplace lends: an AVX2 EPYC ran the graph 1.8x slower than the
-    machine before it)."""
+    machines this workplace lends: an AVX2 EPYC ran the in-process graph 1.8x slower
+    than the machine before it, and the six-process graph as fast)."""
     info = Path("/proc/cpuinfo").read_text() if Path("/proc/cpuinfo").is_file() else ""
     name = next((line.split(":", 1)[1].strip() for line in info.splitlines()
                  if line.startswith("model name")), platform.processor() or "unknown CPU")
