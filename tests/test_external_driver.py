@@ -67,7 +67,7 @@ def driver(env: dict[str, str], *params: str) -> Iterator[subprocess.Popen]:
 def flexarm(env: dict[str, str], *args: str, timeout: float = 300) -> dict:
     res = subprocess.run([sys.executable, "-m", "flexarm_ros", *args, "--json"], env=env,
                          capture_output=True, text=True, timeout=timeout, cwd=REPO)
-    assert res.returncode == 0, res.stderr[-2000:]
+    assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
     return json.loads(res.stdout)
 
 

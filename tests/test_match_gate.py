@@ -217,3 +217,52 @@ def test_ready_answers_once_the_plants_side_has_matched_and_runs_wait_for_it() -
             ex.shutdown()
             for n in (rls, asker):
                 n.destroy_node()
+
+
+class _LosesFirstReply:
+    """A ``~/ready`` client whose first request never gets its answer (the service's
+    reply writer had not matched this client yet), as seen against a driver."""
+
+    def __init__(self) -> None:
+        self.sent = 0
+        self.dropped: list = []
+
+    def service_is_ready(self) -> bool:
+        return True
+
+    def call_async(self, _request: object) -> object:
+        from rclpy.task import Future
+        from std_srvs.srv import Trigger
+
+        self.sent += 1
+        future = Future()
+        if self.sent > 1:
+            future.set_result(Trigger.Response(success=True, message="heard"))
+        return future
+
+    def remove_pending_request(self, future: object) -> None:
+        self.dropped.append(future)
+
+
+class _Clients:
+    def __init__(self) -> None:
+        self.made: dict[str, _LosesFirstReply] = {}
+
+    def create_client(self, _type: object, name: str) -> _LosesFirstReply:
+        return self.made.setdefault(name, _LosesFirstReply())
+
+    def destroy_client(self, _client: object) -> None:
+        pass
+
+
+def test_a_ready_query_whose_answer_is_lost_is_asked_again() -> None:
+    from flexarm_ros.runs.graph import node_spec
+    from flexarm_ros.runs.support import RESEND_S, wait_hearing
+
+    node = _Clients()
+    t0 = time.monotonic()
+    wait_hearing(node, lambda: time.sleep(0.005), [node_spec("pd_node", {})], timeout_s=5.0)
+    waited = time.monotonic() - t0
+    client = node.made["/pd_node/ready"]
+    assert client.sent == 2 and len(client.dropped) == 1     # asked again, once
+    assert RESEND_S <= waited < RESEND_S + 2.0

@@ -123,17 +123,31 @@ def call_service(node: Any, spin_once: Callable[[], None], name: str,
     return _ask(client, spin_once, name, time.monotonic() + timeout_s)
 
 
-def _ask(client: Any, spin_once: Callable[[], None], name: str, deadline: float) -> Any:
+RESEND_S = 0.5
+"""How long a query (``~/ready``) waits for its answer before it asks again [s]."""
+
+
+def _ask(client: Any, spin_once: Callable[[], None], name: str, deadline: float,
+         resend_s: float | None = None) -> Any:
+    """Call ``client`` once it is ready; with ``resend_s``, ask again each time that much
+    passes without an answer (only for a query, which may be asked twice). The service
+    being ready means its request reader has matched this client, not that its reply
+    writer has: a request sent before that gets no answer (seen against a driver:
+    "service /pd_node/ready did not answer" after 10 s)."""
     from std_srvs.srv import Trigger
 
     while not client.service_is_ready():
         if time.monotonic() > deadline:
             raise RunError(f"service {name} is not available")
         spin_once()
-    future = client.call_async(Trigger.Request())
+    future, sent = client.call_async(Trigger.Request()), time.monotonic()
     while not future.done():
-        if time.monotonic() > deadline:
+        now = time.monotonic()
+        if now > deadline:
             raise RunError(f"service {name} did not answer")
+        if resend_s is not None and now - sent > resend_s:
+            client.remove_pending_request(future)
+            future, sent = client.call_async(Trigger.Request()), now
         spin_once()
     return future.result()
 
@@ -154,7 +168,7 @@ def wait_hearing(node: Any, spin_once: Callable[[], None], nodes: list[NodeSpec]
         name = f"/{spec.name}/ready"
         client = node.create_client(Trigger, name)
         while not (answer := _ask(client, spin_once, name,
-                                  time.monotonic() + SERVICE_TIMEOUT_S)).success:
+                                  time.monotonic() + SERVICE_TIMEOUT_S, RESEND_S)).success:
             if time.monotonic() > deadline:
                 raise RunError(f"{spec.name} has not heard the plant's side in "
                                f"{timeout_s:g} s: {answer.message}")
