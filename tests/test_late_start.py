@@ -121,7 +121,7 @@ def test_rls_node_started_before_a_slew_converges_on_it(tmp_path: Path) -> None:
         assert not any(up for _, _, up in got), "flagged after joining mid-slew"
         pytest.skip(f"rls_node took until {got[0][0]:.2f} s to join: not before the slew")
     flags = [(t, f) for t, f, up in got if up]
-    assert flags, f"no flag; last estimates {got[-1]}"
+    assert flags, f"no flag; joined at {got[0][0]:.2f} s; last estimates {got[-1]}"
     t, freqs = flags[0]
     print(f"joined at {got[0][0]:.2f} s, flag at {t:.3f} s: {freqs} Hz, model {truth}")
     assert t > 6.0
