@@ -156,7 +156,7 @@ def with_coulomb(m: PlantMatrices, rig: RigConstants, s: PlantState, torque: flo
     as the friction that takes is within +-F_c; beyond that the hub breaks away against
     the full F_c. The holding torque is computed as such (not as the drive's torque less
     a friction that cancels it), so a hub at rest stays exactly at rest: the
-    cancellation left 1e-24 rad of creep with some BLAS kernels' matrices.
+    cancellation left creep (6e-21 rad in 3 s) with some BLAS kernels' matrices.
     """
     c, x, scratch = m.c, s.x, s.scratch
     rate = 0.0

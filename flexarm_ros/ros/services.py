@@ -10,14 +10,7 @@ from typing import Any
 def serve_trigger(node: Any, name: str, act: Callable[[], str]) -> Any:
     """Offer ``name`` on ``node``: each call runs ``act`` and answers success with the
     message it returns."""
-    from std_srvs.srv import Trigger
-
-    def on_call(_request: Any, response: Any) -> Any:
-        response.message = act()
-        response.success = True
-        return response
-
-    return node.create_service(Trigger, name, on_call)
+    return serve_check(node, name, lambda: (True, act()))
 
 
 def serve_check(node: Any, name: str, check: Callable[[], tuple[bool, str]]) -> Any:

@@ -26,7 +26,6 @@ bag shows the plant's watchdog at work."""
 HEARING_TIMEOUT_S = 10.0
 """How long a run waits for each node to have matched the plant's (or a driver's)
 publishers before it starts [s]."""
-_PLANT_SIDE = (c.HUB_STATE.name, c.PZT_SENSOR_TOPIC.name)
 
 Progress = Callable[[float], None]
 
@@ -162,8 +161,9 @@ def wait_hearing(node: Any, spin_once: Callable[[], None], nodes: list[NodeSpec]
     from std_srvs.srv import Trigger
 
     deadline = time.monotonic() + timeout_s
+    plant_side = set(NODE_TOPICS["plant_node"][0])
     for spec in nodes:
-        if spec.name == "recorder_node" or not set(_PLANT_SIDE) & set(NODE_TOPICS[spec.name][1]):
+        if spec.name == "recorder_node" or not plant_side & set(NODE_TOPICS[spec.name][1]):
             continue
         name = f"/{spec.name}/ready"
         client = node.create_client(Trigger, name)
