@@ -3,7 +3,8 @@
 Pairs the hub state (its effort: the torque applied over the interval ending at the
 sample) with the PZT sensor voltage of the same stamp, updates the estimator in stamp
 order (:mod:`controllers.pairing`) and publishes the estimates every sample. A lost
-sample restarts the regressor filters (:class:`~controllers.pairing.SampleGaps`). When
+sample restarts the regressor filters (:class:`~controllers.pairing.SampleGaps`), in
+lockstep and in realtime alike. When
 the flag's tests pass, the estimates freeze and the latched ``converged`` flag turns
 true; with ``readapt`` it can turn false again (then the actuator command is read too).
 """
@@ -52,9 +53,8 @@ class RlsNode(ControllerNode):
         self._actuator_limit = self.config.plant.actuator_limit_v
         self._pairs = InOrderPairs()
         self._gaps = SampleGaps(self.rate)
-        self._lost_seen = 0
+        self._lost_seen = self._missed = self._missed_logged = 0
         self._actuator = HeldCommands(self.rate)
-        self._lost_logged = 0
         self._pub = self.advertise(c.ESTIMATES)
         self._flag = self.advertise(c.CONVERGED)
         self._flag.publish(encode_bool(False))
@@ -89,21 +89,23 @@ class RlsNode(ControllerNode):
         return entry(msg, c.PZT_ACTUATOR, "effort", self._actuator_limit)
 
     def _skipped(self, ns: int) -> int:
-        """Samples lost before this one. In lockstep the stamps are the sample grid, and
-        a gap in them is a loss. A driver's stamps come from its clock, and a late tick
-        is no loss: there only a sample the pairing gave up counts."""
-        if self.sync.lockstep:
-            return self._gaps.gap(ns)
+        """Samples lost before this one: a jump of whole periods in the stamps (a sample
+        of which neither message came, e.g. dropped from a full history while this node
+        was stalled), or one the pairing gave up. A driver's stamps come from its clock:
+        a late tick is off the sample grid, and no loss (:class:`SampleGaps`)."""
+        gap = self._gaps.gap(ns)
         lost, self._lost_seen = self._pairs.lost - self._lost_seen, self._pairs.lost
-        return lost
+        # a sample the pairing gave up is a gap too (off the grid: a driver's stamps)
+        skipped = gap if self.sync.lockstep else max(gap, lost)
+        self._missed += skipped
+        if skipped and self._missed >= self._missed_logged + 100 * bool(self._missed_logged):
+            self.get_logger().warning(
+                f"{self._missed} samples missed ({self._pairs.lost} without both the hub "
+                "state and the sensor voltage): the regressor filters restart after each gap")
+            self._missed_logged = self._missed
+        return skipped
 
     def _feed(self, pairs: list[tuple[int, float, float]]) -> None:
-        lost = self._pairs.lost
-        if lost and (self._lost_logged == 0 or lost >= self._lost_logged + 100):
-            self.get_logger().warning(
-                f"{lost} samples without both the hub state and the sensor voltage: "
-                "skipped; the regressor filters restart after each gap")
-            self._lost_logged = lost
         for ns, (torque, rate), voltage in pairs:
             self._update(ns, torque, rate, voltage)
 

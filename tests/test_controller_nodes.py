@@ -245,10 +245,14 @@ def test_controller_bad_parameters_are_one_line(exe: str, arg: str, message: str
 
 
 @pytest.mark.timeout(120)
-def test_rls_node_restarts_its_filters_across_lost_samples() -> None:
+@pytest.mark.parametrize("lockstep", [True, False], ids=["lockstep", "realtime"])
+def test_rls_node_restarts_its_filters_across_lost_samples(lockstep: bool) -> None:
     """Samples lost on the way (both messages of samples 300-339 never come) reach the
     estimator as a gap: the node passes it on (``skipped``), and its estimates are those
-    of the core told of the gap, not those of the core fed across it."""
+    of the core told of the gap, not those of the core fed across it. In realtime too:
+    there a node that stalls loses the oldest samples from its full history, and the
+    pairing never sees them (a test make run had the SRIVC fit such a stream to 6.7 and
+    18.7 Hz, against 1.71 and 10.43)."""
     import numpy as np
     from test_rls import DT, excitation, simulate, two_mode_plant
 
@@ -273,7 +277,7 @@ def test_rls_node_restarts_its_filters_across_lost_samples() -> None:
             skipped = 0
         cores[told] = est.frequencies_hz
     with ros_context() as (ctx, _):
-        rls = RlsNode(context=ctx, parameter_overrides=LOCKSTEP)
+        rls = RlsNode(context=ctx, parameter_overrides=LOCKSTEP if lockstep else [])
         probe = Probe(ctx, c.ESTIMATES.name)
         ex = executor_for(ctx, rls, probe)
         _wait_matched(ex, probe, [c.HUB_STATE.name, c.PZT_SENSOR_TOPIC.name])
