@@ -69,6 +69,11 @@ class InOrderPairs:
 _NEVER = 1 << 126
 
 
+GRID_NS = 1000
+"""Largest distance [ns] of a stamp interval from whole periods that is still a stamp
+grid (``t0 + round(k / rate)``: 1 ns of rounding) and not a clock read at each tick."""
+
+
 @dataclass
 class SampleGaps:
     """How many samples went missing between two consecutive stamps [ns].
@@ -77,11 +82,17 @@ class SampleGaps:
     ``tolerance`` of a period means n - 1 samples were lost. A difference off the grid is
     jitter (a driver that stamps with the wall clock when its timer fires late), not a
     loss: its samples are still one period apart in the driver's own stepping.
+    :attr:`on_grid` tells the two kinds of source apart.
     """
 
     rate_hz: float
     tolerance: float = 0.1
     """Largest distance from a whole number of periods that still counts as on the grid."""
+    on_grid: bool = True
+    """Every interval so far was a whole number of periods to :data:`GRID_NS`: the stamps
+    are a sample grid (the emulated plant, a DAQ's sample counter), not a clock. On a
+    grid a jump of whole periods is a loss; on a clock it can be a late tick (the driver
+    stepped once), so :meth:`gap` counts it and the caller decides."""
     _last: int | None = None
 
     def gap(self, ns: int) -> int:
@@ -91,6 +102,8 @@ class SampleGaps:
             return 0
         periods = (ns - last) * self.rate_hz * 1e-9
         n = round(periods)
+        if abs(periods - n) * 1e9 > GRID_NS * self.rate_hz:
+            self.on_grid = False
         return n - 1 if n >= 2 and abs(periods - n) <= self.tolerance else 0
 
 

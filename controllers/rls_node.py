@@ -3,8 +3,7 @@
 Pairs the hub state (its effort: the torque applied over the interval ending at the
 sample) with the PZT sensor voltage of the same stamp, updates the estimator in stamp
 order (:mod:`controllers.pairing`) and publishes the estimates every sample. A lost
-sample restarts the regressor filters (:class:`~controllers.pairing.SampleGaps`), in
-lockstep and in realtime alike. When
+sample restarts the regressor filters (:class:`~controllers.pairing.SampleGaps`). When
 the flag's tests pass, the estimates freeze and the latched ``converged`` flag turns
 true; with ``readapt`` it can turn false again (then the actuator command is read too).
 """
@@ -89,14 +88,16 @@ class RlsNode(ControllerNode):
         return entry(msg, c.PZT_ACTUATOR, "effort", self._actuator_limit)
 
     def _skipped(self, ns: int) -> int:
-        """Samples lost before this one: a jump of whole periods in the stamps (a sample
-        of which neither message came, e.g. dropped from a full history while this node
-        was stalled), or one the pairing gave up. A driver's stamps come from its clock:
-        a late tick is off the sample grid, and no loss (:class:`SampleGaps`)."""
+        """Samples lost before this one. In lockstep the stamps are the sample grid, and
+        a gap in them is a loss. In realtime a jump of whole periods is one too while the
+        stamps are on a grid (the emulated plant): a sample of which neither message came,
+        e.g. dropped from a full history while this node was stalled. A driver's stamps
+        come from its clock, and a late tick is no loss: there only a sample the pairing
+        gave up counts (:class:`~controllers.pairing.SampleGaps`)."""
         gap = self._gaps.gap(ns)
         lost, self._lost_seen = self._pairs.lost - self._lost_seen, self._pairs.lost
-        # a sample the pairing gave up is a gap too (off the grid: a driver's stamps)
-        skipped = gap if self.sync.lockstep else max(gap, lost)
+        skipped = (gap if self.sync.lockstep else max(gap, lost) if self._gaps.on_grid
+                   else lost)
         self._missed += skipped
         if skipped and self._missed >= self._missed_logged + 100 * bool(self._missed_logged):
             self.get_logger().warning(

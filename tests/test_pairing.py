@@ -83,6 +83,20 @@ def test_a_silent_topic_does_not_grow_memory_without_bound() -> None:
 def test_a_gap_on_the_sample_grid_counts_the_missing_samples() -> None:
     gaps = SampleGaps(1000.0)
     assert [gaps.gap(k * 1_000_000) for k in (0, 1, 2, 5, 6)] == [0, 0, 0, 2, 0]
+    assert gaps.on_grid
+
+
+def test_a_grid_of_rounded_stamps_is_a_grid_and_one_clock_read_is_not() -> None:
+    """The plant's stamps t0 + round(k * 1e9 / rate) are 1 ns off whole periods at 300
+    Hz: still a grid. A stamp 2 us off (a clock read when a timer fired) is not."""
+    from flexarm_ros.ros.messages import stamp_ns
+
+    t0 = 1_797_646_887_690_674_525
+    gaps = SampleGaps(300.0)
+    assert [gaps.gap(t0 + stamp_ns(k, 300.0)) for k in (0, 1, 2, 3, 7, 8)] == [0] * 4 + [3, 0]
+    assert gaps.on_grid
+    assert gaps.gap(t0 + stamp_ns(9, 300.0) + 2_000) == 0
+    assert not gaps.on_grid
 
 
 def test_jittered_wall_clock_stamps_are_not_losses() -> None:
@@ -91,4 +105,5 @@ def test_jittered_wall_clock_stamps_are_not_losses() -> None:
     gaps = SampleGaps(500.0)
     stamps = [0, 2_000_000, 5_200_000, 6_000_000, 8_000_000]
     assert [gaps.gap(ns) for ns in stamps] == [0, 0, 0, 0, 0]
+    assert not gaps.on_grid                   # a clock: rls_node counts no gap from it
     assert gaps.gap(12_050_000) == 1          # 4.05 ms: two periods, one sample lost
