@@ -2,7 +2,7 @@
 
 Each figure is measured here, now; comparisons are ratios of runs made side by
 side in this one process. Pass section names to run only some of them:
-``python benchmarks/run.py commands core graph realtime scaling recorder profile sweep
+``python benchmarks/run.py commands core calls graph realtime scaling recorder profile sweep
 replay``.
 """
 
@@ -21,6 +21,7 @@ sys.path.insert(0, str(HERE))
 import commands  # noqa: E402
 import core_loop  # noqa: E402
 import graph  # noqa: E402
+import kernel_calls  # noqa: E402
 import numpy  # noqa: E402
 import recorder  # noqa: E402
 import replay  # noqa: E402
@@ -28,8 +29,8 @@ import scaling  # noqa: E402
 import scipy  # noqa: E402
 import sweep  # noqa: E402
 
-SECTIONS = ("commands", "core", "graph", "realtime", "scaling", "recorder", "profile", "sweep",
-            "replay")
+SECTIONS = ("commands", "core", "calls", "graph", "realtime", "scaling", "recorder", "profile",
+            "sweep", "replay")
 
 
 def cpu() -> str:
@@ -109,6 +110,7 @@ def main(argv: list[str]) -> int:
     steps = {
         "commands": lambda: commands.whole_commands(),
         "core": lambda: core_loop.run(),
+        "calls": lambda: kernel_calls.calls(),
         "graph": lambda: graph.lockstep() + graph.recorder_writer(),
         "realtime": lambda: graph.realtime(),
         "scaling": lambda: scaling.elements() + scaling.truncation(),

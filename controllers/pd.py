@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import NamedTuple
 
-from flexarm_ros.model.kernels import kernel
+from flexarm_ros.model.kernels import bind, kernel
 from flexarm_ros.model.schema import spec
 
 
@@ -21,6 +22,11 @@ class PdParams:
     def gains(self) -> PdGains:
         """The kernel's form of these parameters."""
         return PdGains(self.kp, self.kd, self.torque_limit_nm)
+
+    def law(self) -> Callable[[float, float, float, float], float]:
+        """Eq. 48 with these gains: ``law(theta_d, theta_d_rate, theta, theta_rate)`` is
+        :func:`pd_law` bound to them (the torque [N m])."""
+        return bind(pd_law, self.gains(), floats=4)
 
 
 class PdGains(NamedTuple):

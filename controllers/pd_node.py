@@ -10,7 +10,7 @@ from __future__ import annotations
 from typing import Any
 
 from controllers.node_base import ControllerNode
-from controllers.pd import PdParams, pd_law
+from controllers.pd import PdParams
 from flexarm_ros.ros import contract as c
 from flexarm_ros.ros.diagnostics import Health
 from flexarm_ros.ros.messages import hub_reference, hub_state
@@ -29,9 +29,9 @@ class PdNode(ControllerNode):
     def __init__(self, **node_kwargs: Any) -> None:
         super().__init__("pd_node", **node_kwargs)
         self.gains = declare(self, PdParams, field_values(self.config.pd), tunable=TUNABLE)
-        self._law = self.gains.gains()
+        self._law = self.gains.law()
         make_tunable(self, PdParams, TUNABLE, lambda: self.gains, self._retune)
-        pd_law(self._law, 0.0, 0.0, 0.0, 0.0)     # load the compiled eq. 48 now
+        self._law(0.0, 0.0, 0.0, 0.0)             # load the compiled eq. 48 now
         self._refs: dict[int, Pair] = {}
         self._latest_ref: Pair | None = None
         self._waiting: dict[int, Pair] = {}
@@ -49,7 +49,7 @@ class PdNode(ControllerNode):
 
     def _retune(self, gains: PdParams) -> None:
         """Live tuning: eq. 48 with the new gains from the next sample on."""
-        self.gains, self._law = gains, gains.gains()
+        self.gains, self._law = gains, gains.law()
 
     def _on_reference(self, ns: int, ref: Pair) -> None:
         self._latest_ref = ref
@@ -71,7 +71,7 @@ class PdNode(ControllerNode):
         self._answer(ns, state, ref)
 
     def _answer(self, ns: int, state: Pair, ref: Pair) -> None:
-        tau = pd_law(self._law, ref[0], ref[1], state[0], state[1])
+        tau = self._law(ref[0], ref[1], state[0], state[1])
         self.send_command(ns, tau)
         for old in [k for k in self._refs if k < ns]:   # references already used
             del self._refs[old]

@@ -28,7 +28,7 @@ from numpy.typing import NDArray
 
 from controllers.modal import ModalParams
 from flexarm_ros.model.discretize import foh
-from flexarm_ros.model.kernels import kernel
+from flexarm_ros.model.kernels import bind, kernel
 from flexarm_ros.model.modal import Modes
 from flexarm_ros.model.schema import ConfigError, spec, spec_default
 
@@ -195,6 +195,8 @@ class PpfController:
         n = len(design.gains)
         self.filters = PpfFilters(np.zeros((n, 2, 2)), np.zeros((n, 2)), np.zeros((n, 2)),
                                   np.zeros(n), np.zeros((n, 2)), np.zeros(1))
+        self._filters = bind(ppf_filters, self.filters, floats=2)
+        """:func:`ppf_filters` on these filters (written in place only)."""
 
     def activate(self, frequencies_hz: Array, y_now: float) -> None:
         """Tune filter i to ``frequencies_hz[i]`` (the estimates) and switch on.
@@ -237,7 +239,7 @@ class PpfController:
         """Consume the sensor voltage [V] at this sample; return V_in [V] (eq. 56)."""
         if not self.active:
             return 0.0
-        return ppf_filters(self.filters, float(y), self.design.limit)
+        return self._filters(float(y), self.design.limit)
 
 
 def design_ppf_modal(modal: ModalParams, normalised_gains: tuple[float, ...],

@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 
 from controllers.shaper_families import Shaper
 from flexarm_ros.model.config import HUB_SETPOINT_LIMIT_RAD as SETPOINT_LIMIT_RAD
-from flexarm_ros.model.kernels import kernel, record
+from flexarm_ros.model.kernels import bind, kernel, record
 from flexarm_ros.model.schema import ConfigError, spec, spec_default
 
 Array = NDArray[np.float64]
@@ -164,7 +164,12 @@ class ShapedReference:
                                      float(shaper.duration), True)
         head = record(STEPS_HEAD)
         head[0].folded = initial_rad
-        self.steps = StepQueue(np.zeros(4), np.zeros(4), head)
+        self._queue(StepQueue(np.zeros(4), np.zeros(4), head))
+
+    def _queue(self, steps: StepQueue) -> None:
+        """Use ``steps`` (a new queue when the old one is full) from now on."""
+        self.steps = steps
+        self._at = bind(reference_at, self.table, steps, floats=1)
 
     def command(self, params: ReferenceParams) -> None:
         """Queue every step of ``params`` (each starts shaping at its time)."""
@@ -177,9 +182,9 @@ class ShapedReference:
             return
         n = int(self.steps.head[0].pending)
         if n == self.steps.t0.size:
-            self.steps = StepQueue(np.concatenate([self.steps.t0, np.zeros(n)]),
-                                   np.concatenate([self.steps.amp, np.zeros(n)]),
-                                   self.steps.head)
+            self._queue(StepQueue(np.concatenate([self.steps.t0, np.zeros(n)]),
+                                  np.concatenate([self.steps.amp, np.zeros(n)]),
+                                  self.steps.head))
         self.steps.t0[n] = t
         self.steps.amp[n] = target_rad - self.target
         self.steps.head[0].pending = n + 1
@@ -209,4 +214,4 @@ class ShapedReference:
 
     def at(self, t: float) -> tuple[float, float]:
         """Reference angle [rad] and rate [rad/s] at time ``t`` [s]."""
-        return reference_at(self.table, self.steps, float(t)), 0.0
+        return self._at(float(t)), 0.0

@@ -41,7 +41,7 @@ from controllers.rls_filters import FilterMatrices, FilterState, filters_update
 from controllers.rls_params import RlsParams, regressor_filters
 from controllers.rls_roots import denominator_roots
 from controllers.validation import Validation, validate
-from flexarm_ros.model.kernels import kernel, record
+from flexarm_ros.model.kernels import bind, kernel, record
 
 Array = NDArray[np.float64]
 
@@ -232,6 +232,9 @@ class RlsEstimator:
         self._flag = self.state.scalars["converged"]
         self._count = self.state.scalars["count"]
         self._settling = 0
+        self._update = bind(rls_update, self.filters.matrices, self.filters.state,
+                            self.constants, self.state, floats=2)
+        """:func:`rls_update` on this estimator's state (its arrays are written in place)."""
         self._scalars.count = denominator_roots(self.theta[-n:], self.constants.omega_r,
                                                    self.state.freqs, self.state.zetas)
 
@@ -326,8 +329,7 @@ class RlsEstimator:
             self.filters.update(u, y)
             self._record(u, y)
             return False
-        due = rls_update(self.filters.matrices, self.filters.state, self.constants,
-                         self.state, float(torque_prev), float(voltage))
+        due = self._update(float(torque_prev), float(voltage))
         return self.validate() if due else False
 
     def _record(self, u: float, y: float) -> None:

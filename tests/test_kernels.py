@@ -118,3 +118,44 @@ def test_warm_up_leaves_every_core_as_it_was() -> None:
     for a, b in zip(before, after, strict=True):
         np.testing.assert_array_equal(a, b)
     assert plant.k == 0 and plant.rejected == 0
+
+
+@pytest.mark.timeout(120)
+def test_a_bound_plant_steps_as_its_kernels_do_through_a_payload_event() -> None:
+    """After warm_up the plant calls its compiled kernels bound to its state
+    (kernels.bind). The same plant stepped through numba's dispatcher gives the same
+    outputs bit for bit, also after a payload event re-assembles the model in place."""
+    from flexarm_ros.model.config import PayloadEvent, RigParams
+    from flexarm_ros.model.plant_kernels import advance, outputs
+
+    base = _cfg(2, "zvd").model
+    cfg = dataclasses.replace(base, rig=RigParams(payload=(PayloadEvent(0.3, 0.3, 0.0),)))
+    bound, through = Plant(build_plant_model(cfg)), Plant(build_plant_model(cfg))
+    bound.warm_up()
+    assert "Dispatcher" not in type(bound._advance.func).__name__  # bound, not dispatched
+    rng = np.random.default_rng(5)
+    for tau, v in rng.normal(0.0, [2.0, 3.0], size=(600, 2)):
+        a = bound.sample()
+        outputs(through.matrices, through.limits, through.rig, through.state)
+        assert a == through.sample()
+        assert bound.step(tau, v) == advance(through.matrices, through.limits, through.rig,
+                                             through.state, float(tau), float(v))[:2]
+        through.service()
+    assert bound.model.cfg.tip != base.tip            # the event happened on both
+    np.testing.assert_array_equal(bound.x, through.x)
+
+
+def test_a_reference_whose_queue_grows_reads_the_new_queue() -> None:
+    """ShapedReference binds its kernel to the step queue; a queue that outgrows its
+    four places is replaced, and the reference must follow it (every step counts)."""
+    from controllers.reference import reference_at
+
+    cfg = _cfg(2, "zvd")
+    shaper = build_shaper(cfg.shaper, build_plant_model(cfg.model).modes)
+    ref, twin = ShapedReference(shaper), ShapedReference(shaper)
+    for i in range(1, 11):                            # ten steps: the queue grows twice
+        ref.set_target(0.5 * i, 0.1 * i)
+        twin.set_target(0.5 * i, 0.1 * i)
+    for t in np.arange(0.0, 7.0, 0.01):               # the twin through the dispatcher
+        assert ref.at(t)[0] == reference_at(twin.table, twin.steps, float(t))
+    assert ref.at(6.9)[0] == pytest.approx(1.0, abs=1e-12)   # all ten steps reached

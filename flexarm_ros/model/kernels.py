@@ -13,6 +13,7 @@ for debugging or coverage: the same code, about 100 times slower.
 
 from __future__ import annotations
 
+import functools
 import os
 from collections.abc import Callable
 from typing import Any, TypeVar
@@ -40,3 +41,24 @@ def record(dtype: np.dtype) -> np.recarray:
     numba compiles that, and NumPy runs it as it stands (``FLEXARM_JIT=0``).
     """
     return np.zeros(1, dtype=dtype).view(np.recarray)
+
+
+def bind(fn: Callable[..., Any], *fixed: Any, floats: int) -> Callable[..., Any]:
+    """``fn`` with its first arguments ``fixed``, called with ``floats`` floats after them:
+    ``bind(k, a, b, floats=1)(x)`` returns ``k(a, b, x)``.
+
+    A numba dispatcher finds the compiled version from the types of all its arguments
+    at every call: about 3.3 us for the plant's named tuples of arrays, where the kernel
+    itself takes under 1 us (``advance``: 4.2 us a call through the dispatcher, 0.9 us
+    bound; benchmarks/results.md). Here the version for these arguments is found (loaded
+    from the on-disk cache, or compiled) once. ``fixed`` must stay the same objects
+    with the same types: named tuples of arrays that are written in place only, as the
+    cores keep them. A core that replaces one binds again.
+    """
+    if not ENABLED:
+        return functools.partial(fn, *fixed)
+    import numba
+
+    sig = tuple(fn.typeof_pyval(a) for a in fixed) + (numba.float64,) * floats  # type: ignore[attr-defined]
+    fn.compile(sig)                                                             # type: ignore[attr-defined]
+    return functools.partial(fn.overloads[sig].entry_point, *fixed)            # type: ignore[attr-defined]

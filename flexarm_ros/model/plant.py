@@ -10,6 +10,7 @@ recurrence ``x[k+1] = Ad x[k] + Bd u[k]``, stepped by the compiled kernels of
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass
 
@@ -18,7 +19,7 @@ from numpy.typing import NDArray
 
 from flexarm_ros.model.config import ModelConfig, PayloadEvent, TipParams
 from flexarm_ros.model.discretize import zoh
-from flexarm_ros.model.kernels import record
+from flexarm_ros.model.kernels import bind, record
 from flexarm_ros.model.modal import Modes, StateSpace, modes_of, state_space
 from flexarm_ros.model.plant_kernels import (
     RIG_SCALARS,
@@ -166,6 +167,7 @@ class Plant:
         about 2.7 us, through this view 0.06 us; :attr:`k` is read several times a
         sample)."""
         self._events = list(rig.payload)
+        self._bind(direct=False)
         self._drawn = False
         self.rejected = 0
         self.service()
@@ -229,10 +231,23 @@ class Plant:
                            s.torque_noise, s.rig.copy())
         outputs(self.matrices, self.limits, self.rig, spare)
         advance(self.matrices, self.limits, self.rig, spare, 0.0, 0.0)
+        self._bind(direct=True)
+
+    def _bind(self, direct: bool) -> None:
+        """The kernels on this plant's state: through numba's dispatcher, or with
+        ``direct`` bound to their compiled versions (:func:`~flexarm_ros.model.kernels.bind`;
+        the state's arrays are only ever written in place, payload events included)."""
+        args = (self.matrices, self.limits, self.rig, self.state)
+        if direct:
+            self._outputs = bind(outputs, *args, floats=0)
+            self._advance = bind(advance, *args, floats=2)
+        else:
+            self._outputs = functools.partial(outputs, *args)
+            self._advance = functools.partial(advance, *args)
 
     def sample(self) -> Sample:
         """Outputs at the current sample, as measured."""
-        outputs(self.matrices, self.limits, self.rig, self.state)
+        self._outputs()
         y = self.state.y
         return Sample(float(y[0]), float(y[1]), float(y[2]), float(y[3]), float(y[4]))
 
@@ -257,8 +272,7 @@ class Plant:
         Returns the inputs the drive applied (after the limits; on a rig, after the DAC
         and the delay).
         """
-        tau, v, rejected = advance(self.matrices, self.limits, self.rig, self.state,
-                                   float(torque), float(voltage))
+        tau, v, rejected = self._advance(float(torque), float(voltage))
         self.rejected += rejected
         self.service()
         return tau, v
