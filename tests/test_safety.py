@@ -53,6 +53,25 @@ def test_a_signature_binds_the_commander_the_topic_the_stamp_and_the_value(tmp_p
     assert refusal(key, t, 1_000_000, 2.5, mine, ("pd_node", "my_controller")) is None
 
 
+def test_signatures_are_hmac_sha256_of_the_exact_value_also_when_recalled() -> None:
+    """The last signatures are kept (the signer, the plant and the recorder of one
+    process compute the same ones): a kept one must still be the HMAC of the exact
+    bytes, so that 0.0 and -0.0 (equal as floats) sign differently."""
+    import hashlib
+    import hmac
+    import struct
+
+    key, t = bytes(range(32)), "/flexarm/hub/torque_command"
+    for value in (0.0, -0.0, 0.0, -0.0):              # the second pair comes from the cache
+        text = b"pd_node\0" + t.encode() + struct.pack("<qd", 7, value)
+        want = hmac.new(key, text, hashlib.sha256).hexdigest()[:32]
+        assert sign(key, t, 7, value, "pd_node") == f"hmac-sha256:pd_node:{want}"
+    zero, minus = sign(key, t, 7, 0.0, "pd_node"), sign(key, t, 7, -0.0, "pd_node")
+    assert zero != minus
+    assert verify(key, t, 7, -0.0, minus) and not verify(key, t, 7, 0.0, minus)
+    assert verify(key, t, 7, 0.0, zero) and not verify(key, t, 7, -0.0, zero)
+
+
 def test_allowed_commanders_must_be_node_names() -> None:
     from flexarm_ros.model.schema import ConfigError
     from flexarm_ros.ros.authority import check_commanders

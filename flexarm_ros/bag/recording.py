@@ -25,7 +25,7 @@ from flexarm_ros.bag.writer import BagWriter
 from flexarm_ros.bag.writer_process import BagWriteError, BagWriterProcess
 from flexarm_ros.ros import contract as c
 from flexarm_ros.ros.authority import DEFAULT_COMMANDERS, check_commanders, load_key, verify
-from flexarm_ros.ros.cdr import cdr_stamp_ns, decode_joint_state, encode_joint_state
+from flexarm_ros.ros.cdr import cdr_stamp_ns, decode_received, encode_joint_state
 from flexarm_ros.ros.diagnostics import Health
 from flexarm_ros.ros.messages import MessageError
 
@@ -153,7 +153,7 @@ class Recording:
         depend on the run's key)."""
         assert self.key is not None
         try:
-            m = decode_joint_state(data)
+            m = decode_received(data)
         except MessageError:
             return None
         if len(m.effort) != 1 or not verify(self.key, topic, m.ns, m.effort[0], m.frame_id,

@@ -26,6 +26,7 @@ import re
 import secrets
 import struct
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 
 from flexarm_ros.model.schema import ConfigError, spec_default
@@ -117,8 +118,26 @@ def load_key(path: str | Path) -> bytes:
 
 
 def _mac(key: bytes, commander: str, topic: str, ns: int, value: float) -> str:
-    text = commander.encode() + b"\0" + topic.encode() + struct.pack("<qd", ns, value)
-    return hmac.new(key, text, hashlib.sha256).hexdigest()[:SIGNATURE_HEX]
+    return _digest(key, commander.encode() + b"\0" + topic.encode()
+                   + struct.pack("<qd", ns, value))
+
+
+@lru_cache(maxsize=64)
+def _digest(key: bytes, text: bytes) -> str:
+    """The signature's hex of ``text`` (the exact bytes signed, so that 0.0 and -0.0 differ).
+
+    The last few are kept: in one process the commander that signs, the plant and the
+    recorder that check compute the same one for each command (1.6 us each).
+    """
+    mac = _keyed(key).copy()
+    mac.update(text)
+    return mac.hexdigest()[:SIGNATURE_HEX]
+
+
+@lru_cache(maxsize=4)
+def _keyed(key: bytes) -> hmac.HMAC:
+    """The HMAC-SHA256 state after ``key`` (a copy of it costs less than a new one)."""
+    return hmac.new(key, digestmod=hashlib.sha256)
 
 
 def sign(key: bytes, topic: str, ns: int, value: float, commander: str) -> str:

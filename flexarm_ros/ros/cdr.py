@@ -168,6 +168,15 @@ def decode_joint_state(data: bytes) -> JointStateData:
     return msg
 
 
+@lru_cache(maxsize=16)
+def decode_received(data: bytes) -> JointStateData:
+    """:func:`decode_joint_state` of a message as a subscription received it, kept for
+    the last few: in one process every node that takes a topic (the hub state: the
+    shaper, PD, RLS and the recorder) receives equal bytes of each sample, and decodes
+    them once. The result is immutable; a malformed message raises every time."""
+    return decode_joint_state(data)
+
+
 def _decode_joint_state(data: bytes) -> JointStateData:
     """Parse JointState CDR bytes field by field.
 

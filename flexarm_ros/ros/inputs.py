@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
-from flexarm_ros.ros.cdr import decode_joint_state
+from flexarm_ros.ros.cdr import decode_received
 from flexarm_ros.ros.contract import HUB_STATE, message_class
 from flexarm_ros.ros.messages import MessageError
 
@@ -64,7 +64,7 @@ def subscribe_joint_states(node: Any, topic: str, callback: Callable[[Any], None
     """
     def on_bytes(data: bytes) -> None:
         try:
-            msg = decode_joint_state(data)
+            msg = decode_received(data)
         except MessageError as exc:
             rejections.reject(source, str(exc))
             return
