@@ -106,7 +106,8 @@ def compose(config_file: Path, bag_dir: Path, adaptive: bool, duration_s: float,
                                 "start_after_s": float(estimator_start_s)}),
                   ("ppf_node", {**control, "lockstep": lockstep})]
     specs.append(("recorder_node", {"bag_dir": str(bag_dir), "lockstep": lockstep,
-                                    "writer_process": in_process}))
+                                    "writer_process": in_process,
+                                    **({"drain_s": IN_PROCESS_DRAIN_S} if in_process else {})}))
     if command_key_file:
         allowed = list(dict.fromkeys((*DEFAULT_COMMANDERS, *also_allowed)))
         specs = [(name, {**params, "command_key_file": command_key_file} if name in SIGNED
@@ -123,6 +124,9 @@ def compose(config_file: Path, bag_dir: Path, adaptive: bool, duration_s: float,
     return [node_spec(name, params) for name, params in specs]
 
 
+IN_PROCESS_DRAIN_S = 0.05
+"""The recorder's quiet time that ends its drain in one process [s] (its default, 0.3 s,
+is for messages that come from other processes)."""
 SIGNED = ("plant_node", "pd_node", "ppf_node", "excitation_node", "recorder_node")
 """The nodes that hold the run's command key: the commanders sign, the plant and the
 recorder check (:mod:`flexarm_ros.ros.authority`)."""
