@@ -82,10 +82,12 @@ def compose(config_file: Path, bag_dir: Path, adaptive: bool, duration_s: float,
     commanders sign, and the plant and the recorder accept the graph's commanders and
     ``also_allowed`` (a user's own controllers).
 
-    In one process the recorder writes through a helper process: the executor's
-    thread is the bottleneck there, and the other core is idle. With separate
-    processes both cores are busy and writing in the callback is faster
-    (benchmarks/results.md).
+    The recorder writes through a helper process in one process (the executor's
+    thread is the bottleneck there, and the other core is idle) and in realtime: there
+    a chunk's compression in the callback held up the nodes it shares an executor
+    with, and at 1 kHz grouped under FIFO it cut the missed deadlines from 0.91-1.38 %
+    to 0.37-0.79 % (four runs each, taking turns). In lockstep with separate processes
+    both cores are busy and writing in the callback is faster (benchmarks/results.md).
     """
     lockstep = not realtime
     common = {"config_file": str(config_file)}
@@ -106,7 +108,7 @@ def compose(config_file: Path, bag_dir: Path, adaptive: bool, duration_s: float,
                                 "start_after_s": float(estimator_start_s)}),
                   ("ppf_node", {**control, "lockstep": lockstep})]
     specs.append(("recorder_node", {"bag_dir": str(bag_dir), "lockstep": lockstep,
-                                    "writer_process": in_process,
+                                    "writer_process": in_process or realtime,
                                     **({"drain_s": IN_PROCESS_DRAIN_S} if in_process else {})}))
     if command_key_file:
         allowed = list(dict.fromkeys((*DEFAULT_COMMANDERS, *also_allowed)))
