@@ -36,7 +36,11 @@ $(STAMP): pyproject.toml setup.py setup.cfg package.xml
 
 # Compile the numba kernels into their on-disk cache (a second or so once cached), so
 # that the nodes a run or a test starts at once load them instead of compiling each.
+# Compile the package's own bytecode too: where PYTHONDONTWRITEBYTECODE is set (it is on
+# these machines and their CI), Python never writes it for an editable install, and every
+# process compiled the ~110 modules it imports again (0.25 s of CPU per process, measured).
 kernels: $(STAMP)
+	$(PY) -m compileall -q flexarm_ros plant_node controllers
 	$(PY) -m flexarm_ros.runs.warm
 
 demo: kernels

@@ -30,8 +30,16 @@ def run_in_process(p: Plan, request: RunRequest, domain_id: int,
                    ) -> tuple[PlantSummary, float, ExternalReport | None]:
     """Run the plan in this process: the plant's summary, its wall time [s], and with a
     driver what the graph saw of it. A Ctrl-C is held while the nodes' callbacks run
-    (Python would raise it inside one of them) and raised between spins."""
-    with interrupt.Held() as held:
+    (Python would raise it inside one of them) and raised between spins.
+
+    The linear algebra libraries get one thread meanwhile, as in a node process of its
+    own (:func:`flexarm_ros.runs.launch.one_math_thread`; here numpy has loaded
+    already, so threadpoolctl sets it): a node's matrices are small, and OpenBLAS's idle
+    threads spun on the other CPU (``blas_thread_server``, 4.7 % of a 15 s
+    ``pd_appf`` run's cycles under ``perf``)."""
+    from threadpoolctl import threadpool_limits
+
+    with interrupt.Held() as held, threadpool_limits(limits=1):
         return _run(p, request, domain_id, progress, held.check)
 
 
