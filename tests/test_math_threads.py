@@ -1,6 +1,7 @@
-"""The nodes' linear algebra runs on one thread wherever they run: in a process of
-their own (the environment :func:`flexarm_ros.runs.launch.one_math_thread` sets before
-numpy loads) and in the orchestrator's process (threadpoolctl, numpy loaded already).
+"""The linear algebra runs on one thread wherever nodes run: in a process of their own
+(the environment :func:`flexarm_ros.runs.launch.one_math_thread` sets before numpy
+loads), in the orchestrator's process (threadpoolctl, numpy loaded already), and in
+every ``flexarm`` command (the same environment, set by its entry point).
 
 The thread counts are read back from the BLAS libraries themselves, through
 threadpoolctl's ``threadpool_info`` (each library's own ``get_num_threads``)."""
@@ -45,3 +46,20 @@ def test_a_node_process_starts_with_one_blas_thread_unless_the_user_chose() -> N
                             env=env | {"OPENBLAS_NUM_THREADS": "2"}, capture_output=True,
                             text=True, timeout=120, check=True).stdout.strip()
     assert chosen == "[2]"
+
+
+def test_the_flexarm_command_runs_with_one_blas_thread() -> None:
+    """What any sub-command's numpy and scipy see, read inside ``entry()``."""
+    code = ("import flexarm_ros.commands.cli as cli\n"
+            "def main():\n"
+            "    import numpy, scipy.linalg\n"
+            "    from threadpoolctl import threadpool_info\n"
+            "    print(sorted({l['num_threads'] for l in threadpool_info()"
+            " if l['user_api'] == 'blas'}))\n"
+            "    return 0\n"
+            "cli.main = main\n"
+            "cli.entry()\n")
+    env = {k: v for k, v in os.environ.items() if k not in launch.ONE_THREAD}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                         text=True, timeout=120, check=True).stdout.strip()
+    assert out == "[1]"

@@ -106,9 +106,19 @@ def main(argv: Sequence[str] | None = None) -> int:
 def entry() -> NoReturn:
     """The ``flexarm`` executable: :func:`main`, then a quick exit
     (:func:`flexarm_ros.runs.launch.exit_now`; a program that calls :func:`main`
-    itself keeps its own exit)."""
-    from flexarm_ros.runs.launch import exit_now
+    itself keeps its own exit).
 
+    The linear algebra libraries get one thread, as in a node process, unless the user
+    set ``OPENBLAS_NUM_THREADS`` and the like (:func:`~flexarm_ros.runs.launch.one_math_thread`,
+    before numpy loads). Every command's matrices are small or tall and thin, and the
+    idle OpenBLAS threads spin on the other CPU. Measured on 2 CPUs, four or three
+    runs each, taking turns: ``flexarm run pd --duration 0.5 --in-process`` took 2.29 s
+    of CPU on average with the default threads, 1.96 s with one; ``flexarm identify`` of
+    a 30 s bag took 6.11-6.51 s (8.0-9.1 s of CPU) with the default, 4.87-5.35 s (4.9-5.3
+    s of CPU) with one, and wrote the same modal file."""
+    from flexarm_ros.runs.launch import exit_now, one_math_thread
+
+    one_math_thread()
     exit_now(main())
 
 
