@@ -12,9 +12,17 @@ from pathlib import Path
 
 import pytest
 
-from flexarm_ros.model.config import ModelConfig, load_model_config
-from flexarm_ros.model.modal import Modes, build_modes
-from flexarm_ros.runs.forked import close_shared, shared_pids
+from flexarm_ros.runs.launch import one_math_thread
+
+# The tests' own linear algebra gets one thread, as the nodes' and the flexarm command's
+# have, unless the user chose (before numpy loads, below). Under pytest-xdist each worker
+# has a CPU, and OpenBLAS's second thread spun on the other worker's: tests/test_identify.py
+# alone took 67.5 s (73.6 s of CPU) with the default threads, 55.7 s (58.8 s) with one.
+one_math_thread()
+
+from flexarm_ros.model.config import ModelConfig, load_model_config  # noqa: E402
+from flexarm_ros.model.modal import Modes, build_modes  # noqa: E402
+from flexarm_ros.runs.forked import close_shared, shared_pids  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 PAPER_YAML = REPO / "config" / "paper.yaml"
