@@ -71,8 +71,11 @@ class ControllerNode(Node):
 
     def serve_start(self) -> None:
         """Offer ``~/start`` (std_srvs/Trigger): with ``wait_start`` the time origin is the
-        first sample after it (a run against a driver that is already running)."""
+        first sample after it (a run against a driver that is already running). A repeated
+        call keeps the origin (the orchestrator asks again when an answer is lost)."""
         def arm() -> str:
+            if self._armed:
+                return "started already"
             self._armed, self._origin = True, None
             return "the next sample is t = 0"
         serve_trigger(self, "~/start", arm)

@@ -67,6 +67,30 @@ def test_pd_node_answers_with_eq_48_and_waits_for_the_reference_in_lockstep() ->
 
 
 @pytest.mark.timeout(60)
+def test_start_asked_twice_keeps_the_time_origin() -> None:
+    """Against a driver the shaper's t = 0 is the first sample after ``~/start``; the
+    orchestrator asks again when an answer is lost, and the second call keeps t = 0."""
+    from std_srvs.srv import Trigger
+
+    with ros_context() as (ctx, _):
+        shaper = ShaperNode(context=ctx, parameter_overrides=[
+            Parameter("wait_start", value=True)])
+        asker = Node("asker", context=ctx)
+        client = asker.create_client(Trigger, "/shaper_node/start")
+        ex = executor_for(ctx, shaper, asker)
+        assert spin_for(ex, client.service_is_ready, 10.0)
+        answers = []
+        for ns in (5_000_000, 9_000_000):
+            future = client.call_async(Trigger.Request())
+            assert spin_for(ex, future.done, 10.0)
+            answers.append(future.result().message)
+            assert shaper.origin(ns) == 5_000_000          # the first sample after it
+        shaper.destroy_node()
+        asker.destroy_node()
+    assert answers == ["the next sample is t = 0", "started already"]
+
+
+@pytest.mark.timeout(60)
 def test_nodes_reject_bad_messages_and_count_them() -> None:
     with ros_context() as (ctx, _):
         pd = PdNode(context=ctx)

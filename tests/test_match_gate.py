@@ -266,3 +266,17 @@ def test_a_ready_query_whose_answer_is_lost_is_asked_again() -> None:
     client = node.made["/pd_node/ready"]
     assert client.sent == 2 and len(client.dropped) == 1     # asked again, once
     assert RESEND_S <= waited < RESEND_S + 2.0
+
+
+def test_a_start_whose_answer_is_lost_is_asked_again() -> None:
+    """``~/start`` and ``~/finish`` are idempotent (test_recorder_node,
+    test_controller_nodes), so call_service asks again, as for a query."""
+    from flexarm_ros.runs.support import RESEND_S, call_service
+
+    node = _Clients()
+    t0 = time.monotonic()
+    answer = call_service(node, lambda: time.sleep(0.005), "/plant_node/start", timeout_s=3.0)
+    waited = time.monotonic() - t0
+    client = node.made["/plant_node/start"]
+    assert answer.success and client.sent == 2 and len(client.dropped) == 1
+    assert RESEND_S <= waited < RESEND_S + 2.0

@@ -99,3 +99,35 @@ def test_a_driver_run_keeps_the_samples_stamped_between_start_and_finish(tmp_pat
         hub(sample(-0.5))                           # stamped after it: dropped
     rec.close()
     assert read_run(tmp_path / "bag").counts[c.HUB_STATE.name] == 5 + 3
+
+
+@pytest.mark.timeout(60)
+def test_start_and_finish_asked_twice_change_nothing(tmp_path: Path) -> None:
+    """The orchestrator asks ``~/start`` and ``~/finish`` again when an answer is lost: a
+    second request leaves the recording window where the first opened and closed it, and
+    the drain's quiet time running from the first."""
+    import time
+
+    with ros_context() as (ctx, _):
+        rec = RecorderNode(context=ctx, parameter_overrides=[
+            Parameter("bag_dir", value=str(tmp_path / "bag")),
+            Parameter("lockstep", value=False), Parameter("wait_start", value=True),
+            Parameter("drain_s", value=60.0)])
+        src = Node("driver", context=ctx)
+        pubs = [src.create_publisher(JointState, t.name, c.qos_profile(t.qos))
+                for t in (c.HUB_STATE, c.PZT_SENSOR_TOPIC)]
+        ex = executor_for(ctx, rec, src)
+        assert spin_for(ex, lambda: all(p.get_subscription_count() > 0 for p in pubs), 20)
+        rec._start()
+        opened = rec.recording._window
+        time.sleep(0.05)
+        assert rec._start() == "recording" and rec.recording._window == opened
+        rec.request_finish()
+        closed, quiet_from = rec.recording._window, rec.recording.last_message
+        assert closed is not None and opened is not None
+        assert closed[0] == opened[0] and closed[1] < 2**63 - 1
+        time.sleep(0.05)
+        rec.request_finish()
+        assert rec.recording._window == closed and rec.recording.last_message == quiet_from
+        rec.close()
+        src.destroy_node()

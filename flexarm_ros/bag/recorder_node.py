@@ -98,12 +98,18 @@ class RecorderNode(Node):
                                      self.recording.recorder(topic), qos, raw=True)
 
     def request_finish(self) -> None:
-        """Close once quiet for ``drain_s`` (a driver's: keep what is stamped before now)."""
+        """Close once quiet for ``drain_s`` (a driver's: keep what is stamped before now).
+        A repeated request changes nothing (the orchestrator asks again when an answer is
+        lost)."""
+        if self.recording.draining or self.recording.closed:
+            return
         if self.params.wait_start:
             self.recording.close_window()
         self.recording.drain()
 
     def _start(self) -> str:
+        if self.recording.started:       # asked again: the window stays where it opened
+            return "recording"
         wait_for_driver(self)            # its samples can come in: the window opens
         return self.recording.open_window() or "recording"  # from now, by their stamps
 

@@ -115,21 +115,28 @@ SERVICE_TIMEOUT_S = 10.0
 
 def call_service(node: Any, spin_once: Callable[[], None], name: str,
                  timeout_s: float = SERVICE_TIMEOUT_S) -> Any:
-    """Call the Trigger service ``name`` and return its answer."""
+    """Call the Trigger service ``name`` and return its answer, asking again each
+    :data:`RESEND_S` without one. The graph's ``~/start`` and ``~/finish`` services are
+    idempotent (a repeated call leaves the node as the first left it), so a second request
+    is safe; a first answer lost cost a run "service /plant_node/start did not answer"
+    (test_safety, in a full ``make test`` on a loaded machine)."""
     from std_srvs.srv import Trigger
 
     client = node.create_client(Trigger, name)
-    return _ask(client, spin_once, name, time.monotonic() + timeout_s)
+    try:
+        return _ask(client, spin_once, name, time.monotonic() + timeout_s, RESEND_S)
+    finally:
+        node.destroy_client(client)
 
 
 RESEND_S = 0.5
-"""How long a query (``~/ready``) waits for its answer before it asks again [s]."""
+"""How long a call waits for its answer before it asks again [s]."""
 
 
 def _ask(client: Any, spin_once: Callable[[], None], name: str, deadline: float,
          resend_s: float | None = None) -> Any:
     """Call ``client`` once it is ready; with ``resend_s``, ask again each time that much
-    passes without an answer (only for a query, which may be asked twice). The service
+    passes without an answer (only for a service that may be asked twice). The service
     being ready means its request reader has matched this client, not that its reply
     writer has: a request sent before that gets no answer (seen against a driver:
     "service /pd_node/ready did not answer" after 10 s)."""
