@@ -2,8 +2,8 @@
 
 Each figure is measured here, now; comparisons are ratios of runs made side by
 side in this one process. Pass section names to run only some of them:
-``python benchmarks/run.py commands core calls graph realtime scaling recorder profile sweep
-replay``.
+``python benchmarks/run.py commands threads core calls graph realtime scaling recorder profile
+sweep replay``.
 """
 
 from __future__ import annotations
@@ -22,6 +22,7 @@ import commands  # noqa: E402
 import core_loop  # noqa: E402
 import graph  # noqa: E402
 import kernel_calls  # noqa: E402
+import math_threads  # noqa: E402
 import numpy  # noqa: E402
 import recorder  # noqa: E402
 import replay  # noqa: E402
@@ -29,8 +30,8 @@ import scaling  # noqa: E402
 import scipy  # noqa: E402
 import sweep  # noqa: E402
 
-SECTIONS = ("commands", "core", "calls", "graph", "realtime", "scaling", "recorder", "profile",
-            "sweep", "replay")
+SECTIONS = ("commands", "threads", "core", "calls", "graph", "realtime", "scaling", "recorder",
+            "profile", "sweep", "replay")
 
 
 def cpu() -> str:
@@ -109,6 +110,7 @@ def main(argv: list[str]) -> int:
            *machine()]
     steps = {
         "commands": lambda: commands.whole_commands(),
+        "threads": lambda: math_threads.compare(),
         "core": lambda: core_loop.run(),
         "calls": lambda: kernel_calls.calls(),
         "graph": lambda: graph.lockstep() + graph.recorder_writer(),
