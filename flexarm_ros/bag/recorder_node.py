@@ -98,20 +98,15 @@ class RecorderNode(Node):
                                      self.recording.recorder(topic), qos, raw=True)
 
     def request_finish(self) -> None:
-        """Close once quiet for ``drain_s`` (a driver's: keep what is stamped before now).
-        A repeated request changes nothing (the orchestrator asks again when an answer is
-        lost)."""
-        if self.recording.draining or self.recording.closed:
-            return
-        if self.params.wait_start:
-            self.recording.close_window()
-        self.recording.drain()
+        """Close once quiet for ``drain_s`` (a driver's: keep what is stamped before now);
+        asked again, nothing changes (:meth:`Recording.finish`)."""
+        self.recording.finish(window=self.params.wait_start)
 
     def _start(self) -> str:
-        if self.recording.started:       # asked again: the window stays where it opened
-            return "recording"
-        wait_for_driver(self)            # its samples can come in: the window opens
-        return self.recording.open_window() or "recording"  # from now, by their stamps
+        if not self.recording.started:   # asked again: the window stays where it opened
+            wait_for_driver(self)        # its samples can come in: the window opens
+            self.recording.open_window()  # from now, by their stamps
+        return "recording"
 
     def _poll(self) -> None:
         was_closed, had_error = self.recording.closed, self.recording.error

@@ -161,6 +161,16 @@ class Recording:
             return None
         return encode_joint_state(m.ns, m.name, m.position, m.velocity, m.effort)
 
+    def finish(self, window: bool) -> None:
+        """Close the window (``window``: a driver's run, :meth:`close_window`) and
+        :meth:`drain`. A second call changes nothing: the orchestrator asks ``~/finish``
+        again when an answer is lost."""
+        if self.draining or self.closed:
+            return
+        if window:
+            self.close_window()
+        self.drain()
+
     def drain(self) -> None:
         """Close once nothing has arrived for a while (see :meth:`poll`)."""
         self.draining = True
