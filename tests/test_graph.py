@@ -203,11 +203,14 @@ def test_cli_bad_usage_is_exit_2_in_one_line_with_no_bag(tmp_path: Path, args: l
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.realtime   # it keeps to the wall clock: make test runs it alone, after the rest
 @pytest.mark.timeout(300)
 def test_realtime_run_reports_deadline_misses(tmp_path: Path) -> None:
     """A realtime run counts its misses; how many is the machine's (a 2-core CI box under
     load can miss every 2 ms sample), so the figure itself is the benchmark's, and the
-    counting is checked against a known pattern in the Watchdog test below."""
+    counting is checked against a known pattern in the Watchdog test below. Its wall time
+    is the run's 1 s only with the machine to itself: beside the other tests it took 1.75
+    and 2.02 s on a loaded machine."""
     r = run(RunRequest(load_scenario("pd"), default_config(), tmp_path, duration_s=1.0,
                        realtime=True, scheduling={n: {"rt_priority": 10, "lock_memory": True}
                                                   for n in ("plant_node", "pd_node")}))
