@@ -20,6 +20,8 @@ import time
 from pathlib import Path
 from statistics import median
 
+from flexarm_ros.runs.launch import ONE_THREAD
+
 REPO = Path(__file__).resolve().parents[1]
 
 
@@ -40,8 +42,7 @@ def _timed(args: list[str], env: dict[str, str]) -> tuple[float, float, str]:
 
 def compare(repeats: int = 3) -> list[str]:
     """Median wall and CPU of each command, one thread against one per CPU."""
-    base = {k: v for k, v in os.environ.items()
-            if k not in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")}
+    base = {k: v for k, v in os.environ.items() if k not in ONE_THREAD}
     n = str(len(os.sched_getaffinity(0)))
     sides = {"one thread (default)": base,
              f"{n} threads (one per CPU)": base | {"OPENBLAS_NUM_THREADS": n,

@@ -33,19 +33,24 @@ def test_an_in_process_run_gives_blas_one_thread_and_gives_the_rest_back(monkeyp
     assert after == before
 
 
+BLAS_THREADS = ("sorted({l['num_threads'] for l in __import__('threadpoolctl')"
+                ".threadpool_info() if l['user_api'] == 'blas'})")
+"""Python text of the thread counts the loaded BLAS libraries report."""
+
+
+def _threads_in(code: str, **env: str) -> str:
+    """What ``code`` prints in a fresh interpreter with no thread setting of the user's
+    but ``env``."""
+    clean = {k: v for k, v in os.environ.items() if k not in launch.ONE_THREAD}
+    return subprocess.run([sys.executable, "-c", code], env=clean | env, capture_output=True,
+                          text=True, timeout=120, check=True).stdout.strip()
+
+
 def test_a_node_process_starts_with_one_blas_thread_unless_the_user_chose() -> None:
     code = ("from flexarm_ros.runs import launch; launch.one_math_thread(); "
-            "import numpy, scipy.linalg; from threadpoolctl import threadpool_info; "
-            "print(sorted({l['num_threads'] for l in threadpool_info() "
-            "if l['user_api'] == 'blas'}))")
-    env = {k: v for k, v in os.environ.items() if k not in launch.ONE_THREAD}
-    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
-                         text=True, timeout=120, check=True).stdout.strip()
-    assert out == "[1]"
-    chosen = subprocess.run([sys.executable, "-c", code],
-                            env=env | {"OPENBLAS_NUM_THREADS": "2"}, capture_output=True,
-                            text=True, timeout=120, check=True).stdout.strip()
-    assert chosen == "[2]"
+            f"import numpy, scipy.linalg; print({BLAS_THREADS})")
+    assert _threads_in(code) == "[1]"
+    assert _threads_in(code, OPENBLAS_NUM_THREADS="2") == "[2]"
 
 
 def test_the_flexarm_command_runs_with_one_blas_thread() -> None:
@@ -53,13 +58,8 @@ def test_the_flexarm_command_runs_with_one_blas_thread() -> None:
     code = ("import flexarm_ros.commands.cli as cli\n"
             "def main():\n"
             "    import numpy, scipy.linalg\n"
-            "    from threadpoolctl import threadpool_info\n"
-            "    print(sorted({l['num_threads'] for l in threadpool_info()"
-            " if l['user_api'] == 'blas'}))\n"
+            f"    print({BLAS_THREADS})\n"
             "    return 0\n"
             "cli.main = main\n"
             "cli.entry()\n")
-    env = {k: v for k, v in os.environ.items() if k not in launch.ONE_THREAD}
-    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
-                         text=True, timeout=120, check=True).stdout.strip()
-    assert out == "[1]"
+    assert _threads_in(code) == "[1]"
