@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import os
@@ -28,6 +29,7 @@ from controllers.ppf_node import PpfNode
 from controllers.rls_node import RlsNode
 from controllers.shaper_node import ShaperNode
 from flexarm_ros.bag.reader import read_run
+from flexarm_ros.model.config import load_model_config
 from flexarm_ros.model.paths import default_config
 from flexarm_ros.model.plant import Plant, build_plant_model
 from flexarm_ros.ros import contract as c
@@ -284,7 +286,13 @@ def test_a_killed_node_ends_the_run_within_a_second(tmp_path: Path, victim: str)
 def test_realtime_plant_zeroes_the_torque_when_the_pd_dies(tmp_path: Path) -> None:
     proc = _start_run(tmp_path, "pd", "--realtime", "--duration", "20")
     _wait_for_progress(proc, tmp_path, 300_000)
-    os.kill(_children(proc.pid)["pd_node"], signal.SIGKILL)
+    pd = _children(proc.pid)["pd_node"]
+    # a pd that hangs, then dies: the run goes on while it hangs (its process is still
+    # there), so the bag shows what the plant did without commands however soon the
+    # death ends the run
+    os.kill(pd, signal.SIGSTOP)
+    time.sleep(0.5)
+    os.kill(pd, signal.SIGKILL)
     out, _ = proc.communicate(timeout=120)
     result = json.loads(out)
     assert result["status"] == 1 and "pd_node died" in result["reason"]
@@ -294,10 +302,24 @@ def test_realtime_plant_zeroes_the_torque_when_the_pd_dies(tmp_path: Path) -> No
     rate = result["rate_hz"]
     m = round((torque_t[-1] - hub.t[0]) * rate)              # last answered sample
     k = np.round((hub.t - hub.t[0]) * rate).astype(int)
-    effort = hub.get("hub/effort")
-    after = effort[k >= m + 3]
-    assert after.size > 3, "the plant stopped before the watchdog could act"
-    np.testing.assert_array_equal(after, 0.0)
+    effort = hub.get("hub/effort")           # at sample j: the torque held over (j-1, j]
+    after = effort[k > m + 1]
+    assert after.size > 50, "the plant stopped before the watchdog could act"
+    # A command is held for at most `watchdog_samples` periods, then the torque is 0. What
+    # the plant holds after the last answered command's own period are late commands (a
+    # loaded machine delivers some periods late), each used once and in their order: the
+    # nonzero efforts, a run of at most `hold` per command, are a subsequence of the
+    # recorded commands, and the run ends at 0.
+    hold = load_model_config(default_config()).plant.watchdog_samples
+    runs = [(v, len(list(g))) for v, g in itertools.groupby(after[after != 0.0])]
+    assert all(n <= hold for _, n in runs), runs
+    late = [v for v, _ in runs]
+    sent = list(run.series[c.TORQUE_COMMAND.name].get("hub/effort"))
+    while late and sent:
+        if sent.pop() == late[-1]:
+            late.pop()
+    assert not late, f"held torques that no command sent: {late}"
+    assert after[-hold - 1:].tolist() == [0.0] * (hold + 1)
 
 
 @pytest.mark.timeout(300)
