@@ -135,10 +135,13 @@ def test_missing_and_late_readers_are_warned_about(bag: Path, ros: tuple[Context
                      c.HUB_STATE.name, c.PZT_SENSOR_TOPIC.name)      # 4 s of playing
     late = Node("late_reader", context=ctx)
     hub: list[int] = []
+    sensor: list[int] = []
     ex = executor_for(ctx, late)
-    # the player's publishers exist, and with --wait 0 it plays at once: join 1 s in
-    assert spin_for(ex, lambda: late.count_publishers(c.HUB_STATE.name) > 0, 60)
-    spin_for(ex, lambda: False, 1.0)
+    # the sensor's reader is there from the start; the hub's joins once the sensor's
+    # samples show the replay 0.3 s in (a wait on the wall clock raced a loaded machine)
+    subscribe_joint_states(late, c.PZT_SENSOR_TOPIC.name, lambda m: sensor.append(m.ns),
+                           c.qos_profile(c.SENSOR, durable=False), _Log(), "sensor")
+    assert spin_for(ex, lambda: bool(sensor) and sensor[-1] > 300_000_000, 120)
     subscribe_joint_states(late, c.HUB_STATE.name, lambda m: hub.append(m.ns),
                            c.qos_profile(c.SENSOR, durable=False), _Log(), "hub")
     assert spin_for(ex, lambda: player.poll() is not None, 120)
@@ -149,7 +152,7 @@ def test_missing_and_late_readers_are_warned_about(bag: Path, ros: tuple[Context
     joined = [ln for ln in lines if "joined" in ln]
     assert len(joined) == 1, lines
     assert "late_reader" in joined[0] and c.HUB_STATE.name in joined[0]
-    assert hub and hub[0] > 200_000_000     # it missed the first 0.2 s at least
+    assert hub and hub[0] > 300_000_000     # it missed the first 0.3 s at least
     late.destroy_node()
 
 

@@ -325,3 +325,40 @@ def test_the_envelope_table_is_the_rows_median_and_worst(tmp_path: Path) -> None
             assert cells[3] == pct(float(np.max(errors)))
     paper_20 = [r for r in rows if r["rls.method"] == "paper" and r["rig.sensor_noise_v"]]
     assert all(r["est_error"] > 0.1 and not r["flagged"] for r in paper_20)   # biased, waits
+
+
+def test_a_ctrl_c_silences_the_engine_before_it_is_raised() -> None:
+    """distributed's loop thread logs a traceback when a Ctrl-C comes before the task of
+    its ``sync`` began: the engine's loggers must be quiet by the time the
+    KeyboardInterrupt exists, not only once it has been caught."""
+    import logging
+
+    from flexarm_ros.runs.sweep.engine import ENGINE_LOGGERS, quiet_on_ctrl_c
+
+    original = signal.signal(signal.SIGINT, signal.default_int_handler)  # a terminal's
+    loggers = [logging.getLogger(n) for n in ENGINE_LOGGERS]
+    before = [lg.level for lg in loggers]
+    levels_when_raised: list[int] = []
+    try:
+        for lg in loggers:
+            lg.setLevel(logging.ERROR)
+        with pytest.raises(KeyboardInterrupt):
+            with quiet_on_ctrl_c():
+                try:
+                    os.kill(os.getpid(), signal.SIGINT)
+                    time.sleep(5)                   # the handler raises in here
+                except KeyboardInterrupt:
+                    levels_when_raised = [lg.level for lg in loggers]
+                    raise
+        assert levels_when_raised == [logging.CRITICAL] * len(loggers)
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+        # an ignored SIGINT (a background job's) stays ignored: nothing is raised
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        with quiet_on_ctrl_c():
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.1)
+        assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGINT, original)
+        for lg, level in zip(loggers, before, strict=True):
+            lg.setLevel(level)

@@ -14,7 +14,9 @@ import logging
 import math
 import os
 import re
+import signal
 import sys
+import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -69,6 +71,43 @@ def check_address(address: str) -> str:
     return address
 
 
+ENGINE_LOGGERS = ("distributed", "tornado", "asyncio")
+"""The loggers a sweep's end by Ctrl-C or failure silences."""
+
+
+def quiet_engine() -> None:
+    """Silence what the engine logs while a sweep is torn down mid-task (tornado's
+    "Exception in callback" tracebacks): not the user's news; the command says
+    "interrupted" in one line."""
+    for name in ENGINE_LOGGERS:
+        logging.getLogger(name).setLevel(logging.CRITICAL)
+
+
+@contextmanager
+def quiet_on_ctrl_c() -> Iterator[None]:
+    """Within the block, Ctrl-C silences the engine before it raises KeyboardInterrupt.
+
+    distributed 2026.8.0's ``sync`` answers a Ctrl-C by scheduling a cancel on its event
+    loop's thread, which fails (a NameError logged with its traceback) when the Ctrl-C
+    came before its task began: silencing after the KeyboardInterrupt arrives is too late
+    for that thread. A SIGINT that is ignored, or handled by the user's own program, is
+    left alone; so is a block outside the main thread."""
+    if (threading.current_thread() is not threading.main_thread()
+            or signal.getsignal(signal.SIGINT) is not signal.default_int_handler):
+        yield
+        return
+
+    def interrupt(signum: int, frame: Any) -> None:
+        quiet_engine()
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGINT, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
 @contextmanager
 def client(scheduler: str | None, workers: int | None,
            warm: Callable[[], None] | None = None) -> Iterator[Any]:
@@ -105,11 +144,7 @@ def client(scheduler: str | None, workers: int | None,
     try:
         yield c
     except BaseException:
-        # Ctrl-C (or a failure) ends the sweep: what the engine logs while its workers are
-        # torn down mid-task (tornado's "Exception in callback" tracebacks) is not the
-        # user's news; the command says "interrupted" in one line.
-        for name in ("distributed", "tornado", "asyncio"):
-            logging.getLogger(name).setLevel(logging.CRITICAL)
+        quiet_engine()             # Ctrl-C (or a failure) ends the sweep
         raise
     finally:
         c.close()
@@ -163,7 +198,8 @@ def run_sweep(spec: SweepSpec, out: Path, scheduler: str | None = None,
     todo = [p for p in points if p.index not in done]
     writer = PartWriter(out, spec.text_axes)
     failed = 0
-    with client(scheduler, workers, None if graph else lambda: warm_loop(spec)) as c:
+    with quiet_on_ctrl_c(), client(scheduler, workers,
+                                   None if graph else lambda: warm_loop(spec)) as c:
         n_workers = max(1, len(c.scheduler_info(n_workers=-1).get("workers", {})))
         address = scheduler or c.scheduler.address
         seen: set[int] = set()
