@@ -149,9 +149,11 @@ def test_missing_and_late_readers_are_warned_about(bag: Path, ros: tuple[Context
     assert player.returncode == 0, err
     lines = [ln for ln in err.splitlines() if ln.startswith("warning: ")]
     assert f"warning: {c.HUB_STATE.name}: no reader when the replay began" in lines
-    joined = [ln for ln in lines if "joined" in ln]
+    # named once for the hub's topic (the sensor's reader, there from the start, may
+    # still have matched after the replay began on a loaded machine)
+    joined = [ln for ln in lines if "joined" in ln and c.HUB_STATE.name in ln]
     assert len(joined) == 1, lines
-    assert "late_reader" in joined[0] and c.HUB_STATE.name in joined[0]
+    assert "late_reader" in joined[0]
     assert hub and hub[0] > 300_000_000     # it missed the first 0.3 s at least
     late.destroy_node()
 
