@@ -202,12 +202,13 @@ class Plant:
     def service(self) -> None:
         """Apply the payload events due by the current sample, and draw the next noise
         block once the current one is used up (both at sample boundaries)."""
-        sc = self.state.rig[0]
-        if self.rig.noisy and (not self._drawn or self.k >= sc.block_start + NOISE_BLOCK):
-            if self._drawn:
-                sc.block_start += NOISE_BLOCK
-            self._noise.draw()
-            self._drawn = True
+        if self.rig.noisy:                  # (a record's row costs ~3 us to index)
+            sc = self.state.rig[0]
+            if not self._drawn or self.k >= sc.block_start + NOISE_BLOCK:
+                if self._drawn:
+                    sc.block_start += NOISE_BLOCK
+                self._noise.draw()
+                self._drawn = True
         while self._events and self._event_sample(self._events[0]) <= self.k:
             self._apply(self._events.pop(0))
 
