@@ -5,6 +5,8 @@ from __future__ import annotations
 import contextlib
 import os
 import signal
+import subprocess
+import sys
 import time
 import uuid
 from collections.abc import Iterator
@@ -147,3 +149,18 @@ def no_process_left_behind() -> Iterator[None]:
     yield
     close_shared()      # the zygote of the runs made in this process serves until exit
     _end_leftovers("a test started outlived the session")
+
+
+def pytest_sessionfinish(session: pytest.Session) -> None:
+    """Remove the Fast DDS shared-memory segments that dead processes left in /dev/shm.
+
+    The tests kill nodes on purpose (SIGKILL leaves its participant's segment behind:
+    some 250 files a make test, on this machine's RAM). ``fastdds shm clean`` (Fast DDS's
+    own tool, in the venv) removes only the segments no live process holds, so it also
+    takes those of other programs that died earlier; none of them could be used again.
+    Run once, by the controlling process (not by each pytest-xdist worker)."""
+    tool = Path(sys.executable).parent / "fastdds"
+    if hasattr(session.config, "workerinput") or not tool.is_file():
+        return
+    with contextlib.suppress(OSError, subprocess.SubprocessError):
+        subprocess.run([str(tool), "shm", "clean"], capture_output=True, timeout=60)
