@@ -305,11 +305,16 @@ class SrivcEstimator:
         return (self.k - 1) * self.dt
 
     def warm_up(self) -> None:
-        """Compile (or load) the kernels on throwaway state."""
-        spare = SrivcEstimator(self.s, self.dt)
-        for k in range(self.check_every):
-            spare.update(math.sin(0.01 * k), 0.1 * math.sin(0.02 * k), hub_rate=0.0)
-        spare.solve()
+        """Compile (or load) the kernels on throwaway state: once on a record without the
+        actuator and once on one where it acted (the PPF's), whose regressor rows are
+        wider and so another compiled version. Otherwise that version was compiled in
+        the middle of a run, at the first refinement after the PPF began to act."""
+        for actuator in (0.0, 0.05):
+            spare = SrivcEstimator(self.s, self.dt)
+            for k in range(self.check_every):
+                spare.update(math.sin(0.01 * k), 0.1 * math.sin(0.02 * k), hub_rate=0.0,
+                             actuator=actuator * math.sin(0.03 * k))
+            spare.solve()
 
     def update(self, torque_prev: float, voltage: float, skipped: int = 0,
                hub_rate: float = math.nan, actuator: float = 0.0) -> bool:

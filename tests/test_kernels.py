@@ -159,3 +159,35 @@ def test_a_reference_whose_queue_grows_reads_the_new_queue() -> None:
     for t in np.arange(0.0, 7.0, 0.01):               # the twin through the dispatcher
         assert ref.at(t)[0] == reference_at(twin.table, twin.steps, float(t))
     assert ref.at(6.9)[0] == pytest.approx(1.0, abs=1e-12)   # all ten steps reached
+
+
+@pytest.mark.timeout(300)
+def test_srivc_warm_up_leaves_nothing_to_compile_when_the_actuator_acts() -> None:
+    """An RLS node calls warm_up() at its start; a kernel compiled later, in the run,
+    stalls the node for a second or more (a realtime run misses its samples). A record
+    in which the PPF's actuator acted has wider regressor rows, another compiled
+    version: after warm_up, refining on such a record loads or compiles no kernel."""
+    script = (
+        "import dataclasses, json, math, sys\n"
+        "from pathlib import Path\n"
+        "from controllers import srivc, srivc_kernels\n"
+        "from controllers.config import load_config\n"
+        "cfg = load_config(Path('config/rig.yaml'))\n"
+        "assert cfg.rls.method == 'srivc' and cfg.rls.friction\n"
+        "est = srivc.SrivcEstimator(cfg.rls, 1.0 / cfg.plant.rate_hz)\n"
+        "est.warm_up()\n"
+        "kernels = [f for m in (srivc, srivc_kernels) for f in vars(m).values()\n"
+        "           if hasattr(f, 'signatures')]\n"
+        "count = lambda: {f.__name__: len(f.signatures) for f in kernels}\n"
+        "before = count()\n"
+        "for k in range(4 * est.check_every):      # other signals than warm_up's\n"
+        "    est.update(0.2 * math.sin(0.004 * k), 0.05 * math.sin(0.013 * k + 1.0),\n"
+        "               hub_rate=0.1 * math.cos(0.004 * k), actuator=0.3 * math.sin(0.021 * k))\n"
+        "est.solve()\n"
+        "print(json.dumps({'before': before, 'after': count(), 'inputs': est.inputs}))\n")
+    out = subprocess.run([sys.executable, "-c", script], cwd=REPO, check=True,
+                         capture_output=True, text=True, timeout=280)
+    got = json.loads(out.stdout)
+    assert got["inputs"] == 3                  # torque, friction and the actuator
+    assert got["before"]["regressors"] >= 1
+    assert got["after"] == got["before"]
