@@ -7,7 +7,7 @@ from __future__ import annotations
 import dataclasses
 
 from controllers.config import load_config
-from controllers.srivc import SrivcEstimator
+from controllers.estimator import make_estimator
 from flexarm_ros.model.paths import default_config
 from flexarm_ros.runs.closed_loop import run_closed_loop
 
@@ -19,7 +19,7 @@ def warm() -> None:
     (the rig profile's) compiled them at its start, 4.0 s on an empty cache."""
     cfg = load_config(default_config())
     run_closed_loop(cfg, 1.5, adaptive=True)
-    SrivcEstimator(dataclasses.replace(cfg.rls, method="srivc"),
+    make_estimator(dataclasses.replace(cfg.rls, method="srivc"),
                    1.0 / cfg.plant.rate_hz).warm_up()
 
 
