@@ -104,8 +104,8 @@ class TwoModeDriver(Node):
                          effort=[self.applied])
         pzt = JointState(name=["pzt_sensor", "pzt_actuator"], effort=[volts, self.applied_v])
         hub.header.stamp = pzt.header.stamp = stamp.to_msg()
-        self.hub_pub.publish(hub)
-        self.pzt_pub.publish(pzt)
+        self.pzt_pub.publish(pzt)       # the sensor first, as plant_node: the PPF answers
+        self.hub_pub.publish(hub)       # it without waiting behind the hub state's readers
         now = stamp.nanoseconds * 1e-9
         torque = float(np.clip(self._command("torque", now), -100.0, 100.0))
         volts = float(np.clip(self._command("volts", now), -10.0, 10.0))

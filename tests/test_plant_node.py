@@ -18,6 +18,7 @@ from sensor_msgs.msg import JointState
 from flexarm_ros.model.config import ModelConfig
 from flexarm_ros.model.plant import Plant, build_plant_model
 from flexarm_ros.ros import contract as c
+from flexarm_ros.ros.cdr import cdr_stamp_ns
 from flexarm_ros.ros.messages import joint_state, msg_ns
 from plant_node.plant_node import PlantNode
 
@@ -84,6 +85,35 @@ def test_lockstep_timeout_is_an_error_not_a_hang() -> None:
         plant.destroy_node()
     assert plant.run.summary.exit_status == 1
 
+
+
+@pytest.mark.timeout(60)
+def test_each_sample_sends_the_sensor_voltage_before_the_hub_state() -> None:
+    """A process of several controllers answers the two in the order they arrive, so
+    the PPF's answer (to the sensor) no longer waits behind the hub state's readers
+    (PlantTopics.publish). One reader of both topics sees every sample in that order."""
+    steps = 50
+    order: list[tuple[str, int]] = []
+    with ros_context() as (ctx, _):
+        plant = PlantNode(context=ctx, parameter_overrides=[
+            Parameter("inputs", value=["torque"]),
+            Parameter("duration_s", value=steps / 1000.0)])
+        driver = ConstantTorqueDriver(0.5, context=ctx)
+        listener = Node("order_listener", context=ctx)
+        for topic in (c.HUB_STATE, c.PZT_SENSOR_TOPIC):
+            listener.create_subscription(
+                JointState, topic.name,
+                lambda data, name=topic.name: order.append((name, cdr_stamp_ns(data))),
+                c.qos_profile(c.SENSOR), raw=True)
+        ex = executor_for(ctx, plant, driver, listener)
+        assert spin_for(ex, lambda: plant.finished and len(order) == 2 * steps, 30.0), \
+            f"{len(order)} of {2 * steps} messages heard"
+        for node in (plant, driver, listener):
+            node.destroy_node()
+    stamps = [ns for _, ns in order[::2]]
+    np.testing.assert_array_equal(np.diff(stamps), 1_000_000)
+    expected = [(t.name, ns) for ns in stamps for t in (c.PZT_SENSOR_TOPIC, c.HUB_STATE)]
+    assert order == expected
 
 def _ros_env() -> dict[str, str]:
     env = dict(os.environ)

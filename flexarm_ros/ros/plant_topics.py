@@ -70,9 +70,9 @@ def publisher_names(node: Any, topic: str) -> list[str]:
 
 
 class PlantTopics:
-    """Publish a plant's samples; in lockstep also ``/clock``, after the sample's data
-    (the controllers answer the data; only the recorder and ``use_sim_time`` nodes read
-    the clock)."""
+    """Publish a plant's samples, the sensor voltage before the hub state; in lockstep
+    also ``/clock``, after the sample's data (the controllers answer the data; only the
+    recorder and ``use_sim_time`` nodes read the clock)."""
 
     def __init__(self, node: Any, lockstep: bool, expect_subscribers: str = "") -> None:
         qos = c.qos_profile(c.SENSOR)
@@ -107,21 +107,30 @@ class PlantTopics:
     def publish(self, ns: int, s: Sample, applied_torque: float, truth: Truth | None = None
                 ) -> None:
         """Sample ``s`` stamped ``ns``; the hub's effort is the torque held over the
-        interval that ends at the sample [N m]. An emulated rig adds ``truth``."""
+        interval that ends at the sample [N m]. An emulated rig adds ``truth``.
+
+        The sensor voltage goes out before the hub state. A process hosting several
+        controllers handles the two in the order they arrive, each to all its readers in
+        turn: hub first, the PPF's answer waited behind the estimator's, the shaper's and
+        the recorder's handling of the hub state (245 us after it arrived, against 40 us
+        for the PD's, traced in a grouped realtime run). Sensor first, both answers are
+        out before the estimator's update: the command round trip's median fell from
+        407 to 370 us at 1 kHz (grouped, SCHED_FIFO, 5 runs each, taking turns).
+        """
         if truth is None:
+            self.publishers[1].publish(encode_joint_state(ns, (c.PZT_SENSOR,),
+                                                          effort=(s.sensor_voltage,)))
             self.publishers[0].publish(encode_joint_state(
                 ns, (c.HUB_JOINT, c.TIP_JOINT), (s.hub_angle, s.tip_deflection),
                 (s.hub_rate, s.tip_rate), (applied_torque, 0.0)))
-            self.publishers[1].publish(encode_joint_state(ns, (c.PZT_SENSOR,),
-                                                          effort=(s.sensor_voltage,)))
         else:
+            self.publishers[1].publish(encode_joint_state(
+                ns, (c.PZT_SENSOR, c.PZT_SENSOR_TRUE),
+                effort=(s.sensor_voltage, truth.sensor_voltage)))
             self.publishers[0].publish(encode_joint_state(
                 ns, (c.HUB_JOINT, c.TIP_JOINT, c.HUB_TRUE),
                 (s.hub_angle, s.tip_deflection, truth.hub_angle),
                 (s.hub_rate, s.tip_rate, truth.hub_rate), (applied_torque, 0.0, 0.0)))
-            self.publishers[1].publish(encode_joint_state(
-                ns, (c.PZT_SENSOR, c.PZT_SENSOR_TRUE),
-                effort=(s.sensor_voltage, truth.sensor_voltage)))
         if self._lockstep:
             self.publishers[2].publish(encode_clock(ns))
 
