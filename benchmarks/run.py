@@ -2,8 +2,8 @@
 
 Each figure is measured here, now; comparisons are ratios of runs made side by
 side in this one process. Pass section names to run only some of them:
-``python benchmarks/run.py commands threads core calls graph realtime scaling recorder profile
-sweep replay``.
+``python benchmarks/run.py commands threads core calls graph floor realtime scaling recorder
+profile sweep replay``.
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ sys.path.insert(0, str(HERE))
 
 import commands  # noqa: E402
 import core_loop  # noqa: E402
+import floor  # noqa: E402
 import graph  # noqa: E402
 import kernel_calls  # noqa: E402
 import math_threads  # noqa: E402
@@ -30,8 +31,8 @@ import scaling  # noqa: E402
 import scipy  # noqa: E402
 import sweep  # noqa: E402
 
-SECTIONS = ("commands", "threads", "core", "calls", "graph", "realtime", "scaling", "recorder",
-            "profile", "sweep", "replay")
+SECTIONS = ("commands", "threads", "core", "calls", "graph", "floor", "realtime", "scaling",
+            "recorder", "profile", "sweep", "replay")
 
 
 def cpu() -> str:
@@ -114,6 +115,7 @@ def main(argv: list[str]) -> int:
         "core": lambda: core_loop.run(),
         "calls": lambda: kernel_calls.calls(),
         "graph": lambda: graph.lockstep() + graph.recorder_writer(),
+        "floor": lambda: floor.floor(),
         "realtime": lambda: graph.realtime(),
         "scaling": lambda: scaling.elements() + scaling.truncation(),
         "recorder": lambda: recorder.sustained() + _bag_size(),
