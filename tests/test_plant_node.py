@@ -86,7 +86,6 @@ def test_lockstep_timeout_is_an_error_not_a_hang() -> None:
     assert plant.run.summary.exit_status == 1
 
 
-
 @pytest.mark.timeout(60)
 def test_each_sample_sends_the_sensor_voltage_before_the_hub_state() -> None:
     """A process of several controllers answers the two in the order they arrive, so
@@ -114,6 +113,7 @@ def test_each_sample_sends_the_sensor_voltage_before_the_hub_state() -> None:
     np.testing.assert_array_equal(np.diff(stamps), 1_000_000)
     expected = [(t.name, ns) for ns in stamps for t in (c.PZT_SENSOR_TOPIC, c.HUB_STATE)]
     assert order == expected
+
 
 def _ros_env() -> dict[str, str]:
     env = dict(os.environ)
