@@ -33,6 +33,9 @@ WRITERS = {c.PZT_SENSOR_TOPIC.name: "plant_node", c.HUB_STATE.name: "plant_node"
            c.CLOCK_TOPIC.name: "plant_node", c.REFERENCE.name: "shaper_node",
            c.TORQUE_COMMAND.name: "pd_node", c.ACTUATOR_COMMAND.name: "ppf_node",
            c.ESTIMATES.name: "rls_node"}
+TOPICS = {t.name: t for t in (c.PZT_SENSOR_TOPIC, c.HUB_STATE, c.CLOCK_TOPIC, c.REFERENCE,
+                              c.TORQUE_COMMAND, c.ACTUATOR_COMMAND, c.ESTIMATES)}
+"""The contract's rows of those topics (message type and QoS kind)."""
 
 
 def _payloads() -> dict[str, bytes]:
@@ -68,11 +71,9 @@ def bare_graph(samples: int, domain_id: int) -> float:
         names = sorted({*WRITERS.values(), *(n for r in READERS.values() for n in r)})
         nodes = {n: Node(n, context=ctx) for n in names}
         data = _payloads()
-        pub = {t: nodes[w].create_publisher(
-            c.message_class(c.CLOCK_TOPIC.type_name if t == c.CLOCK_TOPIC.name
-                            else c.HUB_STATE.type_name), t,
-            c.qos_profile(c.CLOCK if t == c.CLOCK_TOPIC.name else c.SENSOR))
-            for t, w in WRITERS.items()}
+        pub = {t: nodes[w].create_publisher(c.message_class(TOPICS[t].type_name), t,
+                                            c.qos_profile(TOPICS[t].qos))
+               for t, w in WRITERS.items()}
         state = {"k": 0, "cmds": 0, "pd": 0}
         end = [0.0]             # when the last sample's commands came (spin_until checks late)
 
@@ -109,10 +110,8 @@ def bare_graph(samples: int, domain_id: int) -> float:
             (c.ACTUATOR_COMMAND.name, "plant_node"): plant_command,
         }
         for topic, readers in READERS.items():     # a lockstep reader's QoS, as the graph's
-            qos = c.qos_profile(c.CLOCK if topic == c.CLOCK_TOPIC.name else c.SENSOR,
-                                durable=True, keep_all=True)
-            cls = c.message_class(c.CLOCK_TOPIC.type_name if topic == c.CLOCK_TOPIC.name
-                                  else c.HUB_STATE.type_name)
+            qos = c.qos_profile(TOPICS[topic].qos, durable=True, keep_all=True)
+            cls = c.message_class(TOPICS[topic].type_name)
             for r in readers:
                 nodes[r].create_subscription(cls, topic, handlers.get((topic, r),
                                                                       lambda _: None),
