@@ -117,3 +117,34 @@ def test_a_ticks_lateness_is_on_the_grid_of_the_earliest_tick(
     late = run.summary.tick_late_us
     assert late["max"] == pytest.approx(1.2 * dt * 1e6)
     assert late["p50"] == pytest.approx(0.3 * dt * 1e6)      # of 0.3, 0, 0.3, 0.5, 1.2
+
+
+class _CountedTicks(list):
+    """A list of ticks that counts the passes over it."""
+
+    passes = 0
+
+    def __iter__(self):  # type: ignore[no-untyped-def]
+        _CountedTicks.passes += 1
+        return super().__iter__()
+
+
+def test_the_summary_passes_over_the_ticks_a_fixed_number_of_times() -> None:
+    """The summary's work is linear in the ticks. It once took the earliest tick again for
+    each tick: 60000 ticks (60 s at 1 kHz) held the plant, under SCHED_FIFO, for about
+    70 s after its last sample, and realtime runs were stopped as fallen behind."""
+    from flexarm_ros.model import plant_io
+    from flexarm_ros.model.config import load_model_config
+    from flexarm_ros.model.paths import default_config
+    from flexarm_ros.model.plant import Plant, build_plant_model
+
+    plant = Plant(build_plant_model(load_model_config(default_config())))
+    run = plant_io.PlantRun(plant, ("torque",), 1000, None, "realtime")
+    run.start()
+    for _ in range(200):
+        run.tick()
+        run.step()
+    run._ticks = _CountedTicks(run._ticks)
+    run.finish()
+    assert len(run._ticks) == 200 and run.summary.tick_late_us["max"] >= 0.0
+    assert _CountedTicks.passes <= 3, f"{_CountedTicks.passes} passes over 200 ticks"

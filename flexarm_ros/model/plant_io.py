@@ -414,7 +414,10 @@ class PlantRun:
         s.step_us = step_statistics(self._walls)
         s.limit_hits = self.guard.limited if self.guard is not None else 0
         s.round_trip_us = self.round_trip.statistics()
-        s.tick_late_us = percentiles_us([t - min(self._ticks) for t in self._ticks])
+        # the earliest tick, once: taken again for every tick (n^2) it held the plant,
+        # under SCHED_FIFO, for about 70 s at the end of a 60 s run at 1 kHz
+        earliest = min(self._ticks, default=0.0)
+        s.tick_late_us = percentiles_us([t - earliest for t in self._ticks])
 
     def close(self, rejected: dict[str, int], summary_file: str) -> PlantSummary:
         """End the run if it is still going, count the refused commands, and write the
