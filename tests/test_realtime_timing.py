@@ -4,6 +4,7 @@ keeps its scheduler)."""
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -91,6 +92,49 @@ def test_scheduling_applies_to_every_thread_or_says_why_not() -> None:
         nobody.stderr)
     assert said.endswith("the normal scheduler")
     assert f"[{os.SCHED_OTHER}]" in nobody.stdout.splitlines()[1]
+
+
+_WITH_NODE = """
+import json, os
+import rclpy
+from rclpy.context import Context
+from rclpy.node import Node
+from flexarm_ros.ros.realtime import SchedulingParams, apply_scheduling
+from flexarm_ros.runs.domains import allocate_domain
+lease = allocate_domain()
+ctx = Context()
+rclpy.init(context=ctx, domain_id=lease.domain_id)
+node = Node("scheduled", context=ctx)
+said = apply_scheduling(SchedulingParams(rt_priority=7))
+threads = {}
+for t in os.listdir("/proc/self/task"):
+    with open(f"/proc/self/task/{t}/comm") as f:
+        threads[f"{f.read().strip()}/{t}"] = os.sched_getscheduler(int(t))
+print(json.dumps({"said": said, "threads": threads}))
+node.destroy_node()
+ctx.try_shutdown()
+lease.release()
+"""
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="needs root (CI and this machine are)")
+def test_fast_dds_sender_thread_stays_under_the_normal_scheduler() -> None:
+    """Every thread of a node's process goes under SCHED_FIFO but Fast DDS's sender
+    (``dds.asyn.*``), whose busy wait would hold a CPU from the node's own thread, and
+    the node says so."""
+    env = {**os.environ, "PYTHONPATH": os.getcwd(),
+           "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    out = subprocess.run([sys.executable, "-c", _WITH_NODE], capture_output=True, text=True,
+                         timeout=60, env=env)
+    assert out.returncode == 0, out.stderr[-2000:]
+    result = json.loads(out.stdout.splitlines()[-1])
+    senders = {n: p for n, p in result["threads"].items() if n.startswith("dds.asyn.")}
+    others = {n: p for n, p in result["threads"].items() if n not in senders}
+    assert senders and set(senders.values()) == {os.SCHED_OTHER}, result
+    assert len(others) >= 5 and set(others.values()) == {os.SCHED_FIFO}, result
+    names = ", ".join(sorted(n.split("/")[0] for n in senders))
+    assert result["said"] == [f"SCHED_FIFO priority 7 ({names}, Fast DDS's sender, under "
+                              "the normal scheduler)"], result
 
 
 def test_a_ticks_lateness_is_on_the_grid_of_the_earliest_tick(

@@ -4,8 +4,21 @@ where the machine allows them.
 :func:`apply_scheduling` puts every thread of the process (the middleware's receive
 threads included; threads made later inherit it) under ``SCHED_FIFO`` and on the
 chosen CPUs, and locks its memory. Where the kernel refuses, it says so and the
-process runs on as it was. What each setting was worth at 250-1000 Hz is in
-``benchmarks/results.md`` ("Realtime mode").
+process runs on as it was.
+
+Fast DDS's sender thread (``dds.asyn.*``, one per participant: it resends what
+reliable readers missed and a late joiner's history) stays under the normal scheduler.
+In Fast DDS 2.14 it waits for a writer that is removing a sample from its history by
+spinning (``FlowControllerImpl::run``), and under ``SCHED_FIFO`` a spinning thread
+gives its CPU to no thread of its priority. Seen once here (1 kHz, six processes): the
+plant's sender thread had taken 78 s of CPU in the run's first 88 s, py-spy found the
+plant's own thread waiting in such a removal, and the plant fell behind the wall
+clock. Under the normal scheduler the sender spins only on time no FIFO thread wants.
+A new sample is sent by the publishing thread itself (rmw_fastrtps publishes
+synchronously), so the deadline path does not wait for the sender.
+
+What each setting was worth at 250-1000 Hz is in ``benchmarks/results.md`` ("Realtime
+mode").
 """
 
 from __future__ import annotations
@@ -81,6 +94,18 @@ def _each_thread(apply: Callable[[int], None]) -> None:
             pass
 
 
+SENDER_THREAD = "dds.asyn."
+"""Name prefix of Fast DDS's asynchronous sender threads, left under the normal scheduler."""
+
+
+def _thread_name(tid: int) -> str:
+    try:
+        with open(f"/proc/self/task/{tid}/comm") as f:
+            return f.read().strip()
+    except OSError:
+        return ""
+
+
 def apply_scheduling(p: SchedulingParams) -> list[str]:
     """Apply ``p`` to every thread of this process (threads made later inherit it).
     Returns one line per setting: what holds now, or why it does not."""
@@ -100,10 +125,19 @@ def apply_scheduling(p: SchedulingParams) -> list[str]:
             said.append(f"mlockall refused ({os.strerror(ctypes.get_errno())}): memory "
                         "may page")
     if p.rt_priority:
+        left: list[str] = []
+
+        def fifo(tid: int) -> None:
+            if _thread_name(tid).startswith(SENDER_THREAD):
+                left.append(_thread_name(tid))
+                os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
+            else:
+                os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(p.rt_priority))
         try:
-            _each_thread(lambda tid: os.sched_setscheduler(tid, os.SCHED_FIFO,
-                                                           os.sched_param(p.rt_priority)))
-            said.append(f"SCHED_FIFO priority {p.rt_priority}")
+            _each_thread(fifo)
+            said.append(f"SCHED_FIFO priority {p.rt_priority}" + (
+                f" ({', '.join(sorted(left))}, Fast DDS's sender, under the normal "
+                "scheduler)" if left else ""))
         except OSError as exc:
             said.append(f"SCHED_FIFO refused ({exc.strerror}; it needs root or "
                         "CAP_SYS_NICE and an rtprio limit): the normal scheduler")
