@@ -109,7 +109,8 @@ said = apply_scheduling(SchedulingParams(rt_priority=7))
 threads = {}
 for t in os.listdir("/proc/self/task"):
     with open(f"/proc/self/task/{t}/comm") as f:
-        threads[f"{f.read().strip()}/{t}"] = os.sched_getscheduler(int(t))
+        threads[f"{f.read().strip()}/{t}"] = (os.sched_getscheduler(int(t)),
+                                              os.sched_getparam(int(t)).sched_priority)
 print(json.dumps({"said": said, "threads": threads}))
 node.destroy_node()
 ctx.try_shutdown()
@@ -118,23 +119,24 @@ lease.release()
 
 
 @pytest.mark.skipif(os.geteuid() != 0, reason="needs root (CI and this machine are)")
-def test_fast_dds_sender_thread_stays_under_the_normal_scheduler() -> None:
-    """Every thread of a node's process goes under SCHED_FIFO but Fast DDS's sender
-    (``dds.asyn.*``), whose busy wait would hold a CPU from the node's own thread, and
-    the node says so."""
+def test_fast_dds_sender_thread_goes_round_robin_at_the_same_priority() -> None:
+    """Every thread of a node's process goes under SCHED_FIFO at ``rt_priority``, but
+    Fast DDS's sender (``dds.asyn.*``), whose busy wait would hold a CPU from the node's
+    own threads, goes under SCHED_RR at that priority; and the node says so."""
     env = {**os.environ, "PYTHONPATH": os.getcwd(),
            "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
     out = subprocess.run([sys.executable, "-c", _WITH_NODE], capture_output=True, text=True,
                          timeout=60, env=env)
     assert out.returncode == 0, out.stderr[-2000:]
     result = json.loads(out.stdout.splitlines()[-1])
-    senders = {n: p for n, p in result["threads"].items() if n.startswith("dds.asyn.")}
-    others = {n: p for n, p in result["threads"].items() if n not in senders}
-    assert senders and set(senders.values()) == {os.SCHED_OTHER}, result
-    assert len(others) >= 5 and set(others.values()) == {os.SCHED_FIFO}, result
+    threads = {n: tuple(p) for n, p in result["threads"].items()}
+    senders = {n: p for n, p in threads.items() if n.startswith("dds.asyn.")}
+    others = {n: p for n, p in threads.items() if n not in senders}
+    assert senders and set(senders.values()) == {(os.SCHED_RR, 7)}, result
+    assert len(others) >= 5 and set(others.values()) == {(os.SCHED_FIFO, 7)}, result
     names = ", ".join(sorted(n.split("/")[0] for n in senders))
-    assert result["said"] == [f"SCHED_FIFO priority 7 ({names}, Fast DDS's sender, under "
-                              "the normal scheduler)"], result
+    assert result["said"] == [f"SCHED_FIFO priority 7 ({names}, Fast DDS's sender, "
+                              "SCHED_RR)"], result
 
 
 def test_a_ticks_lateness_is_on_the_grid_of_the_earliest_tick(

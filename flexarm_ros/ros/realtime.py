@@ -7,15 +7,20 @@ chosen CPUs, and locks its memory. Where the kernel refuses, it says so and the
 process runs on as it was.
 
 Fast DDS's sender thread (``dds.asyn.*``, one per participant: it resends what
-reliable readers missed and a late joiner's history) stays under the normal scheduler.
-In Fast DDS 2.14 it waits for a writer that is removing a sample from its history by
-spinning (``FlowControllerImpl::run``), and under ``SCHED_FIFO`` a spinning thread
-gives its CPU to no thread of its priority. Seen once here (1 kHz, six processes): the
-plant's sender thread had taken 78 s of CPU in the run's first 88 s, py-spy found the
-plant's own thread waiting in such a removal, and the plant fell behind the wall
-clock. Under the normal scheduler the sender spins only on time no FIFO thread wants.
-A new sample is sent by the publishing thread itself (rmw_fastrtps publishes
-synchronously), so the deadline path does not wait for the sender.
+reliable readers missed, and a late joiner's history) goes under ``SCHED_RR`` at the
+same priority. In Fast DDS 2.14 it waits for a writer that is removing a sample from its
+history by spinning (``FlowControllerImpl::run``), and under ``SCHED_FIFO`` a spinning
+thread gives its CPU to no thread of its own priority. Seen once here (1 kHz, six
+processes): the plant's sender had taken 78 s of CPU in the run's first 88 s, py-spy
+found the plant's own thread waiting in such a removal, and the plant fell behind the
+wall clock. Round-robin behaves as FIFO while the thread sleeps and wakes, but cuts a
+spin at the end of its time slice (``sched_rr_timeslice_ms``, 100 ms here), when the
+thread it waits for gets the CPU. With the sender one priority below the rest, or under
+the normal scheduler, the grouped layout missed more deadlines at 1 kHz (medians of 3
+side-by-side runs in a noisy hour: 3.6 % and 3.8 %, against 2.6 % at the same priority
+and 2.4-3.1 % under round-robin; ``benchmarks/results.md``, "Realtime mode"), presumably
+as its resends waited and a reliable reader hands on no later sample before a missing
+one.
 
 What each setting was worth at 250-1000 Hz is in ``benchmarks/results.md`` ("Realtime
 mode").
@@ -95,7 +100,7 @@ def _each_thread(apply: Callable[[int], None]) -> None:
 
 
 SENDER_THREAD = "dds.asyn."
-"""Name prefix of Fast DDS's asynchronous sender threads, left under the normal scheduler."""
+"""Name prefix of Fast DDS's asynchronous sender threads, put under SCHED_RR."""
 
 
 def _thread_name(tid: int) -> str:
@@ -125,19 +130,19 @@ def apply_scheduling(p: SchedulingParams) -> list[str]:
             said.append(f"mlockall refused ({os.strerror(ctypes.get_errno())}): memory "
                         "may page")
     if p.rt_priority:
-        left: list[str] = []
+        senders: list[str] = []
 
         def fifo(tid: int) -> None:
+            policy = os.SCHED_FIFO
             if _thread_name(tid).startswith(SENDER_THREAD):
-                left.append(_thread_name(tid))
-                os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
-            else:
-                os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(p.rt_priority))
+                senders.append(_thread_name(tid))
+                policy = os.SCHED_RR
+            os.sched_setscheduler(tid, policy, os.sched_param(p.rt_priority))
         try:
             _each_thread(fifo)
             said.append(f"SCHED_FIFO priority {p.rt_priority}" + (
-                f" ({', '.join(sorted(left))}, Fast DDS's sender, under the normal "
-                "scheduler)" if left else ""))
+                f" ({', '.join(sorted(senders))}, Fast DDS's sender, SCHED_RR)"
+                if senders else ""))
         except OSError as exc:
             said.append(f"SCHED_FIFO refused ({exc.strerror}; it needs root or "
                         "CAP_SYS_NICE and an rtprio limit): the normal scheduler")
