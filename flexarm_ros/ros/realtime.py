@@ -16,11 +16,11 @@ found the plant's own thread waiting in such a removal, and the plant fell behin
 wall clock. Round-robin behaves as FIFO while the thread sleeps and wakes, but cuts a
 spin at the end of its time slice (``sched_rr_timeslice_ms``, 100 ms here), when the
 thread it waits for gets the CPU. With the sender one priority below the rest, or under
-the normal scheduler, the grouped layout missed more deadlines at 1 kHz (medians of 3
-side-by-side runs in a noisy hour: 3.6 % and 3.8 %, against 2.6 % at the same priority
-and 2.4-3.1 % under round-robin; ``benchmarks/results.md``, "Realtime mode"), presumably
-as its resends waited and a reliable reader hands on no later sample before a missing
-one.
+the normal scheduler, the grouped layout missed more deadlines at 1 kHz (medians of
+side-by-side runs in a noisy hour: 3.6 % and 3.8 % of 3 runs each, against 2.7 % of 6
+at the same priority under FIFO and 2.4 % of 3 under round-robin;
+``benchmarks/results.md``, "Realtime mode"), presumably as its resends waited and a
+reliable reader hands on no later sample before a missing one.
 
 What each setting was worth at 250-1000 Hz is in ``benchmarks/results.md`` ("Realtime
 mode").
