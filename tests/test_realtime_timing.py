@@ -168,10 +168,12 @@ def test_a_ticks_lateness_is_on_the_grid_of_the_earliest_tick(
 class _CountedTicks(list):
     """A list of ticks that counts the passes over it."""
 
-    passes = 0
+    def __init__(self, ticks: list[float]) -> None:
+        super().__init__(ticks)
+        self.passes = 0
 
     def __iter__(self):  # type: ignore[no-untyped-def]
-        _CountedTicks.passes += 1
+        self.passes += 1
         return super().__iter__()
 
 
@@ -190,7 +192,7 @@ def test_the_summary_passes_over_the_ticks_a_fixed_number_of_times() -> None:
     for _ in range(200):
         run.tick()
         run.step()
-    run._ticks = _CountedTicks(run._ticks)
+    run._ticks = ticks = _CountedTicks(run._ticks)
     run.finish()
-    assert len(run._ticks) == 200 and run.summary.tick_late_us["max"] >= 0.0
-    assert _CountedTicks.passes <= 3, f"{_CountedTicks.passes} passes over 200 ticks"
+    assert len(ticks) == 200 and run.summary.tick_late_us["max"] >= 0.0
+    assert ticks.passes <= 3, f"{ticks.passes} passes over 200 ticks"

@@ -15,10 +15,8 @@ processes): the plant's sender had taken 78 s of CPU in the run's first 88 s, py
 found the plant's own thread waiting in such a removal, and the plant fell behind the
 wall clock. Round-robin behaves as FIFO while the thread sleeps and wakes, but cuts a
 spin at the end of its time slice (``sched_rr_timeslice_ms``, 100 ms here), when the
-thread it waits for gets the CPU. With the sender one priority below the rest, or under
-the normal scheduler, the grouped layout missed more deadlines at 1 kHz (medians of
-side-by-side runs in a noisy hour: 3.6 % and 3.8 % of 3 runs each, against 2.7 % of 6
-at the same priority under FIFO and 2.4 % of 3 under round-robin;
+thread it waits for gets the CPU. One priority below the rest, or under the normal
+scheduler, the sender cost missed deadlines in side-by-side runs (the figures are in
 ``benchmarks/results.md``, "Realtime mode"), presumably as its resends waited and a
 reliable reader hands on no later sample before a missing one.
 
@@ -132,14 +130,14 @@ def apply_scheduling(p: SchedulingParams) -> list[str]:
     if p.rt_priority:
         senders: list[str] = []
 
-        def fifo(tid: int) -> None:
+        def realtime(tid: int) -> None:
             policy = os.SCHED_FIFO
-            if _thread_name(tid).startswith(SENDER_THREAD):
-                senders.append(_thread_name(tid))
+            if (name := _thread_name(tid)).startswith(SENDER_THREAD):
+                senders.append(name)
                 policy = os.SCHED_RR
             os.sched_setscheduler(tid, policy, os.sched_param(p.rt_priority))
         try:
-            _each_thread(fifo)
+            _each_thread(realtime)
             said.append(f"SCHED_FIFO priority {p.rt_priority}" + (
                 f" ({', '.join(sorted(senders))}, Fast DDS's sender, SCHED_RR)"
                 if senders else ""))
