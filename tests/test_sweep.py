@@ -333,12 +333,16 @@ def test_a_ctrl_c_silences_the_engine_before_it_is_raised() -> None:
     KeyboardInterrupt exists, not only once it has been caught."""
     import logging
 
-    from flexarm_ros.runs.sweep.engine import ENGINE_LOGGERS, quiet_on_ctrl_c
+    import distributed  # noqa: F401  (its logging configuration, as in a sweep)
+
+    from flexarm_ros.runs.sweep.engine import quiet_on_ctrl_c
 
     original = signal.signal(signal.SIGINT, signal.default_int_handler)  # a terminal's
-    loggers = [logging.getLogger(n) for n in ENGINE_LOGGERS]
+    # The one that logged the traceback in CI: distributed gives it its own level.
+    loggers = [logging.getLogger(n) for n in ("tornado.application", "tornado",
+                                              "distributed.client", "distributed", "asyncio")]
     before = [lg.level for lg in loggers]
-    levels_when_raised: list[int] = []
+    speaking_when_raised: list[str] = ["not raised"]
     try:
         for lg in loggers:
             lg.setLevel(logging.ERROR)
@@ -348,9 +352,10 @@ def test_a_ctrl_c_silences_the_engine_before_it_is_raised() -> None:
                     os.kill(os.getpid(), signal.SIGINT)
                     time.sleep(5)                   # the handler raises in here
                 except KeyboardInterrupt:
-                    levels_when_raised = [lg.level for lg in loggers]
+                    speaking_when_raised = [lg.name for lg in loggers
+                                            if lg.isEnabledFor(logging.ERROR)]
                     raise
-        assert levels_when_raised == [logging.CRITICAL] * len(loggers)
+        assert speaking_when_raised == []
         assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
         # an ignored SIGINT (a background job's) stays ignored: nothing is raised
         signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -362,3 +367,40 @@ def test_a_ctrl_c_silences_the_engine_before_it_is_raised() -> None:
         signal.signal(signal.SIGINT, original)
         for lg, level in zip(loggers, before, strict=True):
             lg.setLevel(level)
+
+
+RACE = '''
+import os, signal, sys, threading, time
+from distributed.utils import LoopRunner, sync
+from flexarm_ros.runs.sweep.engine import quiet_on_ctrl_c
+
+runner = LoopRunner(asynchronous=False)
+runner.start()
+busy = threading.Event()
+def block():
+    busy.set()
+    time.sleep(1.0)                 # the loop is busy: sync's task has not begun
+runner.loop.add_callback(block)
+busy.wait(10)
+async def work():
+    return 1
+threading.Timer(0.2, os.kill, (os.getpid(), signal.SIGINT)).start()
+try:
+    with quiet_on_ctrl_c():
+        sync(runner.loop, work)
+except KeyboardInterrupt:
+    print("interrupted", file=sys.stderr)
+time.sleep(1.5)                     # the loop runs sync's task, then the cancel
+runner.stop()
+'''
+
+
+def test_a_ctrl_c_before_the_engines_task_began_prints_no_traceback() -> None:
+    """CI's failure, made certain: the Ctrl-C reaches distributed's ``sync`` while its loop
+    is busy, so the cancel it schedules runs before the task exists and fails with a
+    NameError that tornado.application logs with its traceback (without quiet_on_ctrl_c,
+    or with only ``tornado`` quieted, this script prints one)."""
+    done = subprocess.run([sys.executable, "-c", RACE], capture_output=True, text=True,
+                          timeout=120, cwd=REPO)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stderr.strip() == "interrupted", done.stderr[-2000:]

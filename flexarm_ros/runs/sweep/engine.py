@@ -72,15 +72,27 @@ def check_address(address: str) -> str:
 
 
 ENGINE_LOGGERS = ("distributed", "tornado", "asyncio")
-"""The loggers a sweep's end by Ctrl-C or failure silences."""
+"""The loggers a sweep's end by Ctrl-C or failure silences, with every logger below them."""
+
+
+def engine_loggers() -> list[logging.Logger]:
+    """The loggers named in :data:`ENGINE_LOGGERS` and every logger created below them.
+
+    The ones below count: distributed's logging configuration gives
+    ``tornado.application`` (the one that logs "Exception in callback") a level and a
+    handler of its own, so that quieting ``tornado`` alone leaves it speaking."""
+    names = set(ENGINE_LOGGERS) | {
+        n for n in logging.root.manager.loggerDict
+        if any(n.startswith(p + ".") for p in ENGINE_LOGGERS)}
+    return [logging.getLogger(n) for n in sorted(names)]
 
 
 def quiet_engine() -> None:
     """Silence what the engine logs while a sweep is torn down mid-task (tornado's
     "Exception in callback" tracebacks): not the user's news; the command says
     "interrupted" in one line."""
-    for name in ENGINE_LOGGERS:
-        logging.getLogger(name).setLevel(logging.CRITICAL)
+    for lg in engine_loggers():
+        lg.setLevel(logging.CRITICAL)
 
 
 @contextmanager
