@@ -93,10 +93,11 @@ def test_identify_a_foreign_driver_and_damp_it_with_the_identified_ppf(tmp_path:
         assert ident["driver"] == "external" and ident["rejected"] == "unknown"
         assert ident["step_us"] == "unknown"
         assert ident["sim_time_s"] == pytest.approx(30.0, abs=0.5)   # what was recorded
-        # the driver's samples: never more than 30 s of them; a loaded 2-core machine's
-        # driver falls behind its clock (14237 of 15000 measured in CI), so no lower bound
-        # but half: how far behind is the machine's figure, not the graph's
-        assert 0.5 * 30.0 * RATE <= ident["steps"] <= 1.01 * 30.0 * RATE
+        # the driver's samples: never more than those stamped in 30 s (the recorder's
+        # window; 6063 before it, with the other nodes' starts and ~/finish late); a
+        # loaded 2-core machine's driver falls behind its clock (14237 of 15000 measured
+        # in CI), so no lower bound but half: how far behind is the machine's figure
+        assert 0.5 * 30.0 * RATE <= ident["steps"] <= 30.0 * RATE + 1
         assert isinstance(ident["deadline_misses"], int)
         late = ident["command_lateness_ms"]
         assert 0 <= late["median"] <= late["p99"] <= late["max"]

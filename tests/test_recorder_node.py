@@ -101,6 +101,44 @@ def test_a_driver_run_keeps_the_samples_stamped_between_start_and_finish(tmp_pat
     assert read_run(tmp_path / "bag").counts[c.HUB_STATE.name] == 5 + 3
 
 
+def test_a_window_of_set_length_keeps_nothing_stamped_after_it(tmp_path) -> None:
+    """``window_s``: a driver's run of a set duration keeps what is stamped within that
+    long of ~/start, however late ~/finish comes; a ~/finish before the window's end
+    still ends it there."""
+    import time
+
+    from flexarm_ros.bag.reader import read_run
+    from flexarm_ros.bag.recording import Recording
+    from flexarm_ros.ros import contract as c
+    from flexarm_ros.ros.cdr import encode_joint_state
+
+    def sample(ahead_s: float) -> bytes:
+        ns = time.time_ns() + round(ahead_s * 1e9)
+        return encode_joint_state(ns, ("hub",), (0.0,), (0.0,), (0.0,))
+
+    def run(length_s: float, finish_after_s: float | None) -> int:
+        bag = tmp_path / f"bag{length_s}-{finish_after_s}"
+        rec = Recording(bag, 1 << 20, False, False)
+        rec.started = False
+        hub = rec.recorder(c.HUB_STATE)
+        hub(sample(0.0))                        # the least delay seen: about none
+        rec.open_window(length_s)
+        for k in range(10):                     # stamped 0.0-0.9 s after the start
+            hub(sample(0.1 * k + 0.001))
+        if finish_after_s is not None:
+            time.sleep(finish_after_s)
+            rec.close_window()
+        for _ in range(3):
+            hub(sample(0.02))                   # stamped just after the finish (if any)
+        rec.close()
+        return read_run(bag).counts.get(c.HUB_STATE.name, 0)
+
+    assert run(0.45, None) == 5 + 3             # 0.0-0.4 s, and the three at 0.02 s
+    assert run(0.0, None) == 10 + 3             # no length: everything after the start
+    assert run(5.0, 0.2) == 10                  # an early finish ends it 0.2 s in: the
+                                                # three stamped after it are dropped
+
+
 @pytest.mark.timeout(60)
 def test_start_and_finish_asked_twice_change_nothing(tmp_path: Path) -> None:
     """The orchestrator asks ``~/start`` and ``~/finish`` again when an answer is lost: a

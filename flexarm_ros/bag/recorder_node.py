@@ -1,9 +1,9 @@
 """``recorder_node``: record every topic of the contract to a rosbag2-compatible MCAP.
 
 Raw subscriptions (exact bytes) into :class:`~flexarm_ros.bag.recording.Recording`, which
-says how each message is logged (and what ``writer_process``, ``wait_start`` and the
-command key change), and reports its health on ``/diagnostics``. It stops on SIGINT,
-SIGTERM or ``~/finish`` (which drains first); an unwritable bag: one line, exit 1."""
+says how each message is logged (and what ``writer_process``, ``wait_start``, ``window_s``
+and the command key change), and reports its health on ``/diagnostics``. It stops on
+SIGINT, SIGTERM or ``~/finish`` (which drains first); an unwritable bag: one line, exit 1."""
 
 from __future__ import annotations
 
@@ -43,6 +43,7 @@ class RecorderParams:
     writer_process: bool = spec("1", "write the MCAP in a helper process (callbacks only "
                                 "queue the bytes); false: write in the callback")
     wait_start: bool = spec("1", "record only from the ~/start service on")
+    window_s: float = spec("s", "with wait_start: keep this long from ~/start (0: all)", low=0.0)
     command_key_file: str = same_field(AuthorityParams, "command_key_file")
     allowed_commanders: tuple[str, ...] = same_field(AuthorityParams, "allowed_commanders")
 
@@ -55,7 +56,7 @@ class RecorderNode(Node):
         self.params = p = declare(self, RecorderParams, {
             "bag_dir": "", "chunk_bytes": DEFAULT_CHUNK_BYTES, "depth": c.HISTORY_DEPTH,
             "drain_s": 0.3, "lockstep": False, "writer_process": False, "wait_start": False,
-            **AUTHORITY_DEFAULTS})
+            "window_s": 0.0, **AUTHORITY_DEFAULTS})
         directory = Path(p.bag_dir or default_bag_root() / time.strftime("run-%Y%m%d-%H%M%S"))
         try:
             self.recording = Recording(directory, p.chunk_bytes, p.lockstep, p.writer_process,
@@ -105,7 +106,7 @@ class RecorderNode(Node):
     def _start(self) -> str:
         if not self.recording.started:   # asked again: the window stays where it opened
             wait_for_driver(self)        # its samples can come in: the window opens
-            self.recording.open_window()  # from now, by their stamps
+            self.recording.open_window(self.params.window_s)  # from now, by their stamps
         return "recording"
 
     def _poll(self) -> None:
@@ -134,8 +135,7 @@ class RecorderNode(Node):
 
 
 def spin(node: RecorderNode) -> int:
-    """Record until ``~/finish`` has drained, or until ROS shuts down; 1 if the bag
-    could not be written."""
+    """Record until ``~/finish`` has drained or ROS shuts down; 1 if the bag failed."""
     with executor_for(node) as executor:
         spin_until(executor, lambda: node.finished)
     return 1 if node.error else 0

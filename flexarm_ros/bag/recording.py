@@ -90,23 +90,26 @@ class Recording:
         what came before the end)."""
         self._wall_window: tuple[int, int] | None = None
 
-    def open_window(self) -> None:
+    def open_window(self, length_s: float = 0.0) -> None:
         """Record from now on: samples stamped from now, on the stamps' clock (a driver's,
         perhaps on another machine: taken as this clock minus the least delay seen), and
-        unstamped messages arriving from now."""
+        unstamped messages arriving from now; with ``length_s`` > 0, only for that long
+        [s] (a run of a set duration: what comes before ``~/finish`` reaches the
+        recorder is not kept past it)."""
         now = time.time_ns()
         lag = self._min_lag_ns if self._min_lag_ns is not None else 0
-        self._window, self._wall_window = (now - lag, 2**63 - 1), (now, 2**63 - 1)
+        span = round(length_s * 1e9) if length_s > 0 else 2**62
+        self._window, self._wall_window = (now - lag, now - lag + span), (now, now + span)
         self.started = True
 
     def close_window(self) -> None:
-        """Keep nothing stamped after now; the backlog stamped before it is still kept
-        (close with :meth:`drain`)."""
+        """Keep nothing stamped after now (nor after the window's end); the backlog
+        stamped before it is still kept (close with :meth:`drain`)."""
         now = time.time_ns()
         lag = self._min_lag_ns if self._min_lag_ns is not None else 0
         if self._window is not None and self._wall_window is not None:
-            self._window = (self._window[0], now - lag)
-            self._wall_window = (self._wall_window[0], now)
+            self._window = (self._window[0], min(self._window[1], now - lag))
+            self._wall_window = (self._wall_window[0], min(self._wall_window[1], now))
 
     def recorder(self, topic: c.Topic) -> Callable[[bytes], None]:
         """The callback that records ``topic``'s serialised messages."""

@@ -116,9 +116,11 @@ def compose(config_file: Path, bag_dir: Path, adaptive: bool, duration_s: float,
                   else params) for name, params in specs]
         specs = [(name, {**params, "allowed_commanders": allowed} if name in CHECKING
                   else params) for name, params in specs]
-    if external_plant:
+    if external_plant:      # the recorder keeps the run's duration from its ~/start on
         specs = [(name, {**params, "wait_start": True} if name in STARTED else params)
                  for name, params in specs if name != "plant_node"]
+        specs = [(name, {**params, "window_s": float(duration_s)}
+                  if name == "recorder_node" else params) for name, params in specs]
     if lockstep:
         names = [name for name, _ in specs]
         specs = [(name, {**params, "expect_subscribers": expected_subscribers(name, names)})

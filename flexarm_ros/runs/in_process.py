@@ -79,9 +79,9 @@ def _run(p: Plan, request: RunRequest, domain_id: int, progress: Progress | None
                        say_waiting(domain_id) if request.external_plant else None)
         recorder = made["recorder_node"]
         if watch is not None:
-            start_external(monitor, spin_once, p.nodes)
+            begun = start_external(monitor, spin_once, p.nodes)
             watch.start()
-            wall = watch_external(p.duration_s, lambda: None, spin_once, progress)
+            wall = watch_external(p.duration_s, lambda: None, spin_once, progress, begun)
             recorder.request_finish()
             while not recorder.finished:
                 spin_once()

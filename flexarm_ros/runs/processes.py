@@ -193,9 +193,9 @@ def _run(p: Plan, request: RunRequest, domain_id: int, progress: Progress | None
                        request.discovery_timeout_s, alive,
                        say_waiting(domain_id) if request.external_plant else None)
         if watch is not None:
-            start_external(monitor, spin_once, p.nodes)
+            begun = start_external(monitor, spin_once, p.nodes)
             watch.start()
-            wall = watch_external(p.duration_s, alive, spin_poll, progress)
+            wall = watch_external(p.duration_s, alive, spin_poll, progress, begun)
             summary = PlantSummary(mode="realtime", wall_s=wall)
         else:
             if request.realtime:         # the plant's samples go out from its start

@@ -185,10 +185,13 @@ def wait_hearing(node: Any, spin_once: Callable[[], None], nodes: list[NodeSpec]
         node.destroy_client(client)
 
 
-def start_external(node: Any, spin_once: Callable[[], None], nodes: list[NodeSpec]) -> None:
+def start_external(node: Any, spin_once: Callable[[], None], nodes: list[NodeSpec]) -> float:
     """A run against a driver already running starts now, once each node hears the
     driver (:func:`wait_hearing`): the recorder records from here, and the shaper's
-    reference and the excitation take this as t = 0 (``~/start``).
+    reference and the excitation take this as t = 0 (``~/start``). Returns the
+    monotonic time [s] the recorder was asked to start: its window (``window_s``, the
+    run's duration) opens then, so the run's duration counts from it, the other nodes'
+    starts included.
 
     The recorder is started first (:data:`STARTED` is in start order). Each call waits
     for its answer, which took up to a second on a loaded machine; with the recorder
@@ -197,9 +200,11 @@ def start_external(node: Any, spin_once: Callable[[], None], nodes: list[NodeSpe
     biased."""
     wait_hearing(node, spin_once, nodes)
     present = {n.name for n in nodes}
+    begun = time.monotonic()
     for name in STARTED:                    # in its order: the recorder first
         if name in present:
             call_service(node, spin_once, f"/{name}/start")
+    return begun
 
 
 def say_waiting(domain_id: int) -> Callable[[int, bool, list[str]], None]:
@@ -216,9 +221,10 @@ def say_waiting(domain_id: int) -> Callable[[int, bool, list[str]], None]:
 
 
 def watch_external(duration_s: float, alive: Callable[[], None],
-                   spin_once: Callable[[], None], progress: Progress | None) -> float:
-    """Record for ``duration_s`` of wall time while watching the nodes."""
-    start = time.monotonic()
+                   spin_once: Callable[[], None], progress: Progress | None,
+                   start: float) -> float:
+    """Record until ``duration_s`` of wall time from ``start`` (monotonic [s]) while
+    watching the nodes; return the wall time from ``start``."""
     while (elapsed := time.monotonic() - start) < duration_s:
         alive()
         spin_once()
