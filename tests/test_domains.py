@@ -40,3 +40,38 @@ def test_with_no_cool_down_the_first_free_domain_is_taken(monkeypatch: pytest.Mo
     b = domains.allocate_domain()
     assert b.domain_id == first
     b.release()
+
+
+def test_a_killed_nodes_shared_memory_ports_go_and_live_ones_stay() -> None:
+    """Fast DDS leaves a killed process's ports in /dev/shm; the next participant of the
+    domain stalls on them (flexarm_ros/ros/shm.py). A port no process maps is removed
+    with its mutex and lock files; a mapped one, and another domain's, stay."""
+    import mmap
+    import shutil
+    import tempfile
+
+    from flexarm_ros.ros.shm import DOMAIN_GAIN, PORT_BASE, dead_ports, remove_dead_ports
+
+    shm = Path(tempfile.mkdtemp(prefix="flexarm-test-", dir="/dev/shm"))
+    domain = 7
+    first = PORT_BASE + DOMAIN_GAIN * domain
+    dead, live, other = first + 11, first + 13, first + DOMAIN_GAIN + 11
+    try:
+        for port in (dead, live, other):
+            (shm / f"fastrtps_port{port}").write_bytes(b"\0" * 4096)
+            (shm / f"sem.fastrtps_port{port}_mutex").write_bytes(b"\0" * 32)
+        (shm / f"fastrtps_port{dead}_el").write_bytes(b"")
+        (shm / f"fastrtps_port{first - 1}").write_bytes(b"")   # below the domain's range
+        with open(shm / f"fastrtps_port{live}", "r+b") as f, mmap.mmap(f.fileno(), 4096):
+            assert [p.name for p in dead_ports(domain, shm)] == [
+                f"fastrtps_port{dead}", f"fastrtps_port{dead}_el",
+                f"sem.fastrtps_port{dead}_mutex"]
+            assert remove_dead_ports(domain, shm) == 3
+            assert sorted(p.name for p in shm.iterdir()) == sorted([
+                f"fastrtps_port{first - 1}", f"fastrtps_port{live}",
+                f"sem.fastrtps_port{live}_mutex", f"fastrtps_port{other}",
+                f"sem.fastrtps_port{other}_mutex"])
+        # unmapped now: the live port's holder has gone
+        assert remove_dead_ports(domain, shm) == 2
+    finally:
+        shutil.rmtree(shm, ignore_errors=True)

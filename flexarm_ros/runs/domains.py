@@ -13,6 +13,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from flexarm_ros.ros.shm import remove_dead_ports
+
 FIRST_DOMAIN = 1
 LAST_DOMAIN = 101  # ROS 2 recommends 0-101 on Linux (ephemeral port limits)
 COOL_DOWN_S = 20.0
@@ -66,6 +68,7 @@ def allocate_domain() -> DomainLease:
             domain = FIRST_DOMAIN + (start - FIRST_DOMAIN + i) % span
             lease = _try(domain, cool)
             if lease is not None:
+                remove_dead_ports(domain)   # a killed node's ports stall Fast DDS (shm.py)
                 return lease
     raise RuntimeError(f"all ROS domains {FIRST_DOMAIN}-{LAST_DOMAIN} are in use")
 

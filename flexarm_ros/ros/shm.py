@@ -1,0 +1,78 @@
+"""Fast DDS shared-memory ports that no process holds any more.
+
+A node process killed (SIGKILL, a crash) leaves its Fast DDS shared-memory listening
+ports in ``/dev/shm``: ``fastrtps_port<N>`` and its ``sem.fastrtps_port<N>_mutex``. A
+later participant of the same domain gets the same port number, and Fast DDS 2.14 then
+opens the dead port, checks it (``healthy_check``, up to 1 s) and makes it again, on the
+sending thread. py-spy caught a realtime plant's thread in there
+(``SharedMemTransport::push_discard -> find_port -> open_port_internal``, in
+``posix_fallocate`` and in ``Port::is_zombie``'s ``unlink``) while a controller was
+stopped, and with 446 such files on this machine the plant stalled for 3 s.
+``fastdds shm clean`` cannot tell them apart here (this build writes no ``_el``/``_sl``
+lock files), so a port counts as dead when no process maps it (``/proc/*/maps``).
+
+Only the ports of one domain are looked at (Fast DDS numbers them as its UDP ports,
+``7400 + 250 * domain`` onwards), and the caller holds that domain
+(:mod:`flexarm_ros.runs.domains`).
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from pathlib import Path
+
+SHM_DIR = Path("/dev/shm")
+PORT_BASE, DOMAIN_GAIN = 7400, 250
+"""RTPS port numbering (PB, DG): domain ``d`` owns ports ``PB + DG d`` to ``PB + DG (d+1) - 1``."""
+PORT_FILE = re.compile(r"^(?:sem\.)?fastrtps_port(\d+)(?:_mutex|_el|_sl)?$")
+"""A port's files: the port, its mutex and its lock files."""
+
+
+def mapped_files() -> set[str]:
+    """Every file under ``/dev/shm`` some process of this machine maps, as
+    ``/proc/*/maps`` names them (the processes whose maps this user may read)."""
+    held: set[str] = set()
+    for pid in os.listdir("/proc"):
+        if not pid.isdigit():
+            continue
+        try:
+            with open(f"/proc/{pid}/maps") as maps:
+                held.update(line.split(None, 5)[5].strip() for line in maps
+                            if "/dev/shm/" in line)
+        except (OSError, IndexError):
+            continue            # gone meanwhile, or not ours to read
+    return held
+
+
+def dead_ports(domain_id: int, shm_dir: Path = SHM_DIR) -> list[Path]:
+    """The files of the ports of ``domain_id`` in ``shm_dir`` whose port segment no
+    process maps (a live port's listener maps it for its whole life; its mutex and lock
+    files are not mapped, so they go only with a dead port)."""
+    low = PORT_BASE + DOMAIN_GAIN * domain_id
+    try:
+        names = os.listdir(shm_dir)
+    except OSError:
+        return []
+    files: dict[int, list[str]] = {}
+    for n in names:
+        m = PORT_FILE.match(n)
+        if m and low <= int(m.group(1)) < low + DOMAIN_GAIN:
+            files.setdefault(int(m.group(1)), []).append(n)
+    if not files:
+        return []
+    held = mapped_files()
+    return [shm_dir / n for port, group in sorted(files.items())
+            if str(shm_dir / f"fastrtps_port{port}") not in held for n in sorted(group)]
+
+
+def remove_dead_ports(domain_id: int, shm_dir: Path = SHM_DIR) -> int:
+    """Remove :func:`dead_ports` of ``domain_id``; return how many files went."""
+    removed = 0
+    for path in dead_ports(domain_id, shm_dir):
+        try:
+            path.unlink()
+            removed += 1
+        except OSError:         # another user's, or removed meanwhile
+            pass
+    return removed
