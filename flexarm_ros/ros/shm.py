@@ -1,15 +1,15 @@
 """Fast DDS shared-memory ports that no process holds any more.
 
 A node process killed (SIGKILL, a crash) leaves its Fast DDS shared-memory listening
-ports in ``/dev/shm``: ``fastrtps_port<N>`` and its ``sem.fastrtps_port<N>_mutex``. A
-later participant of the same domain gets the same port number, and Fast DDS 2.14 then
-opens the dead port, checks it (``healthy_check``, up to 1 s) and makes it again, on the
-sending thread. py-spy caught a realtime plant's thread in there
-(``SharedMemTransport::push_discard -> find_port -> open_port_internal``, in
-``posix_fallocate`` and in ``Port::is_zombie``'s ``unlink``) while a controller was
-stopped, and with 446 such files on this machine the plant stalled for 3 s.
-``fastdds shm clean`` cannot tell them apart here (this build writes no ``_el``/``_sl``
-lock files), so a port counts as dead when no process maps it (``/proc/*/maps``).
+ports in ``/dev/shm``: ``fastrtps_port<N>`` and its ``sem.fastrtps_port<N>_mutex``. 446 of
+them had piled up on this machine. With them there, a realtime plant's samples stopped
+for 3 s while a controller was stopped (twice), and py-spy caught a plant's thread in
+Fast DDS 2.14's ``SharedMemTransport::push_discard -> find_port -> open_port_internal``
+(``posix_fallocate``, and ``Port::is_zombie``'s ``unlink``); with them removed the same
+tests passed. A small reproduction did not stall, so that link is not proven.
+``fastdds shm clean`` looks only at ports with a lock file (``fastrtps_port<N>_el``), which
+a live port has here and these had not, so it leaves them; here a port counts as dead
+when no process maps it (``/proc/*/maps``).
 
 Only the ports of one domain are looked at (Fast DDS numbers them as its UDP ports,
 ``7400 + 250 * domain`` onwards), and the caller holds that domain
