@@ -68,7 +68,7 @@ def allocate_domain() -> DomainLease:
             domain = FIRST_DOMAIN + (start - FIRST_DOMAIN + i) % span
             lease = _try(domain, cool)
             if lease is not None:
-                remove_dead_ports(domain)   # a killed node's ports stall Fast DDS (shm.py)
+                remove_dead_ports(domain)   # what killed nodes left there (ros/shm.py)
                 return lease
     raise RuntimeError(f"all ROS domains {FIRST_DOMAIN}-{LAST_DOMAIN} are in use")
 

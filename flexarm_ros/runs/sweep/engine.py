@@ -82,7 +82,7 @@ def engine_loggers() -> list[logging.Logger]:
     ``tornado.application`` (the one that logs "Exception in callback") a level and a
     handler of its own, so that quieting ``tornado`` alone leaves it speaking."""
     names = set(ENGINE_LOGGERS) | {
-        n for n in logging.root.manager.loggerDict
+        n for n in list(logging.root.manager.loggerDict)   # a copy: the loop's thread
         if any(n.startswith(p + ".") for p in ENGINE_LOGGERS)}
     return [logging.getLogger(n) for n in sorted(names)]
 
