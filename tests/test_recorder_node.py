@@ -139,6 +139,35 @@ def test_a_window_of_set_length_keeps_nothing_stamped_after_it(tmp_path) -> None
                                                 # three stamped after it are dropped
 
 
+def test_a_driver_runs_duration_counts_from_the_recorders_answer(monkeypatch) -> None:
+    """The recorder's window opens before its ~/start answers; the run's duration must
+    count from that answer, however long it took (1.55 s once: the run then ended
+    before the window was full, 28.45 s of 30 recorded), and the other nodes' starts
+    must not move it."""
+    from types import SimpleNamespace
+
+    from flexarm_ros.runs import support
+
+    clock = [100.0]
+    delays = {"/recorder_node/start": 1.55, "/shaper_node/start": 0.7,
+              "/excitation_node/start": 0.4}
+    asked: list[str] = []
+
+    def call_service(node: object, spin_once: object, name: str) -> str:
+        asked.append(name)
+        clock[0] += delays[name]
+        return "ok"
+
+    monkeypatch.setattr(support, "wait_hearing", lambda *a: None)
+    monkeypatch.setattr(support, "call_service", call_service)
+    monkeypatch.setattr(support.time, "monotonic", lambda: clock[0])
+    nodes = [SimpleNamespace(name=n) for n in ("shaper_node", "excitation_node",
+                                                "recorder_node", "pd_node")]
+    begun = support.start_external(None, lambda: None, nodes)    # type: ignore[arg-type]
+    assert asked[0] == "/recorder_node/start"
+    assert begun == pytest.approx(101.55)
+
+
 @pytest.mark.timeout(60)
 def test_start_and_finish_asked_twice_change_nothing(tmp_path: Path) -> None:
     """The orchestrator asks ``~/start`` and ``~/finish`` again when an answer is lost: a

@@ -189,9 +189,11 @@ def start_external(node: Any, spin_once: Callable[[], None], nodes: list[NodeSpe
     """A run against a driver already running starts now, once each node hears the
     driver (:func:`wait_hearing`): the recorder records from here, and the shaper's
     reference and the excitation take this as t = 0 (``~/start``). Returns the
-    monotonic time [s] the recorder was asked to start: its window (``window_s``, the
-    run's duration) opens then, so the run's duration counts from it, the other nodes'
-    starts included.
+    monotonic time [s] the recorder's ``~/start`` answered: its window (``window_s``,
+    the run's duration) opened before that, so a run that lasts its duration from then
+    fills the window, whatever the answer's delay (1.55 s once, and 28.45 s recorded
+    of 30, when the duration counted from the call), and the other nodes' starts fall
+    inside it.
 
     The recorder is started first (:data:`STARTED` is in start order). Each call waits
     for its answer, which took up to a second on a loaded machine; with the recorder
@@ -204,6 +206,8 @@ def start_external(node: Any, spin_once: Callable[[], None], nodes: list[NodeSpe
     for name in STARTED:                    # in its order: the recorder first
         if name in present:
             call_service(node, spin_once, f"/{name}/start")
+            if name == "recorder_node":     # answered: its window is open
+                begun = time.monotonic()
     return begun
 
 
