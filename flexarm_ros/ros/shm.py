@@ -56,9 +56,8 @@ def dead_ports(domain_id: int, shm_dir: Path = SHM_DIR) -> list[Path]:
         return []
     files: dict[int, list[str]] = {}
     for n in names:
-        m = PORT_FILE.match(n)
-        if m and low <= int(m.group(1)) < low + DOMAIN_GAIN:
-            files.setdefault(int(m.group(1)), []).append(n)
+        if (m := PORT_FILE.match(n)) and low <= (port := int(m.group(1))) < low + DOMAIN_GAIN:
+            files.setdefault(port, []).append(n)
     if not files:
         return []
     held = mapped_files()

@@ -109,18 +109,19 @@ def compose(config_file: Path, bag_dir: Path, adaptive: bool, duration_s: float,
                   ("ppf_node", {**control, "lockstep": lockstep})]
     specs.append(("recorder_node", {"bag_dir": str(bag_dir), "lockstep": lockstep,
                                     "writer_process": in_process or realtime,
-                                    **({"drain_s": IN_PROCESS_DRAIN_S} if in_process else {})}))
+                                    **({"drain_s": IN_PROCESS_DRAIN_S} if in_process else {}),
+                                    # a driver's run: keep its duration from ~/start on
+                                    **({"window_s": float(duration_s)} if external_plant
+                                       else {})}))
     if command_key_file:
         allowed = list(dict.fromkeys((*DEFAULT_COMMANDERS, *also_allowed)))
         specs = [(name, {**params, "command_key_file": command_key_file} if name in SIGNED
                   else params) for name, params in specs]
         specs = [(name, {**params, "allowed_commanders": allowed} if name in CHECKING
                   else params) for name, params in specs]
-    if external_plant:      # the recorder keeps the run's duration from its ~/start on
+    if external_plant:
         specs = [(name, {**params, "wait_start": True} if name in STARTED else params)
                  for name, params in specs if name != "plant_node"]
-        specs = [(name, {**params, "window_s": float(duration_s)}
-                  if name == "recorder_node" else params) for name, params in specs]
     if lockstep:
         names = [name for name, _ in specs]
         specs = [(name, {**params, "expect_subscribers": expected_subscribers(name, names)})
