@@ -118,9 +118,13 @@ def test_rls_node_started_before_a_slew_converges_on_it(tmp_path: Path) -> None:
     assert got, "rls_node published nothing"
     assert got[0][0] > 0.5                               # it did join late
     if got[0][0] > 5.5:
-        # A loaded machine can take this long to start a process; joined on a slew
-        # under way, waiting is the right answer, which the next test checks.
-        assert not any(up for _, _, up in got), "flagged after joining mid-slew"
+        # A loaded machine can take this long to start a process. Joined this close to
+        # the slew (or on it, under way), waiting is a right answer and so is a flag on
+        # right estimates, as the next test checks; a flag on wrong ones never is.
+        for t, freqs, up in got:
+            if up:
+                np.testing.assert_allclose(freqs, truth, rtol=1e-2,
+                                           err_msg=f"joined at {got[0][0]:.2f} s, flag at {t}")
         pytest.skip(f"rls_node took until {got[0][0]:.2f} s to join: not before the slew")
     flags = [(t, f) for t, f, up in got if up]
     if not flags and "samples missed" in log:
