@@ -23,6 +23,7 @@ from flexarm_ros.ros.diagnostics import Diagnostics, Health, input_health
 from flexarm_ros.ros.gate import MatchGate, unheard_inputs
 from flexarm_ros.ros.inputs import RejectionLog, subscribe_joint_states
 from flexarm_ros.ros.messages import MessageError
+from flexarm_ros.ros.pacing import AckPacer
 from flexarm_ros.ros.params import (
     SYNC_DEFAULTS,
     RateParams,
@@ -46,6 +47,7 @@ class ControllerNode(Node):
         self.rejections = RejectionLog(self.get_logger())
         self._advertised: list[Any] = []
         self._gate: MatchGate | None = None
+        self._pacer = AckPacer(self, self._advertised, self.sync.lockstep)
         self._armed = not self.sync.wait_start
         self._origin: int | None = None
         self.estopped = False
@@ -129,11 +131,13 @@ class ControllerNode(Node):
 
     def send(self, pub: Any, data: bytes) -> None:
         """Publish serialised bytes; the first publication waits for the subscribers the
-        run expects (``expect_subscribers``)."""
+        run expects (``expect_subscribers``), and in lockstep the readers' acknowledgements
+        pace the node (:class:`~flexarm_ros.ros.pacing.AckPacer`)."""
         if self._gate is None:
             self._gate = MatchGate(self, self.sync.expect_subscribers, self._advertised)
         self._gate.wait()
         pub.publish(data)
+        self._pacer.sent()
         self.diagnostics.count(cdr_stamp_ns(data))
 
     def listen(self, topic: c.Topic, source: str, read: Callable[[JointStateData], T],

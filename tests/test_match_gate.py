@@ -280,3 +280,47 @@ def test_a_start_whose_answer_is_lost_is_asked_again() -> None:
     client = node.made["/plant_node/start"]
     assert answer.success and client.sent == 2 and len(client.dropped) == 1
     assert RESEND_S <= waited < RESEND_S + 2.0
+
+
+class _Writer:
+    """A publisher's acknowledgement wait, recorded; ``acked`` says how it ends."""
+
+    def __init__(self, acked: bool) -> None:
+        self.topic_name, self.acked, self.waits = "/t", acked, []
+
+    def wait_for_all_acked(self, timeout: object) -> bool:
+        self.waits.append(timeout.nanoseconds)   # type: ignore[attr-defined]
+        return self.acked
+
+
+class _Logger:
+    def __init__(self) -> None:
+        self.lines: list[str] = []
+
+    def warning(self, line: str) -> None:
+        self.lines.append(line)
+
+
+def test_the_ack_pacer_waits_every_nth_message_in_lockstep_only() -> None:
+    """Every 250th message (a quarter of the 1000-sample history) each writer waits up to
+    0.5 s for its readers; a wait that times out is said once; in realtime none waits."""
+    from types import SimpleNamespace
+
+    from flexarm_ros.ros.pacing import ACK_EVERY, AckPacer
+
+    assert ACK_EVERY == c.HISTORY_DEPTH // 4 == 250
+    log = _Logger()
+    node = SimpleNamespace(get_logger=lambda: log)
+    fine, held = _Writer(True), _Writer(False)
+    pacer = AckPacer(node, [fine, held], enabled=True)
+    for _ in range(3 * ACK_EVERY - 1):
+        pacer.sent()
+    assert fine.waits == held.waits == [500_000_000] * 2
+    pacer.sent()
+    assert len(held.waits) == 3
+    assert len(log.lines) == 1 and "/t" in log.lines[0] and "0.5 s" in log.lines[0]
+    off = _Writer(True)
+    realtime = AckPacer(node, [off], enabled=False)
+    for _ in range(3 * ACK_EVERY):
+        realtime.sent()
+    assert off.waits == []

@@ -7,8 +7,11 @@ back when it is fed the replay.
 
 from __future__ import annotations
 
+import json
+import signal
 import subprocess
 import sys
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -96,6 +99,80 @@ def test_a_fresh_estimator_reproduces_the_recorded_estimates_and_flag(
     assert flag.max() == 1.0
     assert int(np.argmax(values[:, 2] == 1.0)) == int(np.argmax(flag == 1.0))  # the sample
     np.testing.assert_array_equal(values[:, 2], flag)
+
+
+_HELD_READER = """
+import json, sys, time
+import rclpy
+from rclpy.node import Node
+from flexarm_ros.ros import contract as c
+from flexarm_ros.ros.cdr import decode_joint_state
+from flexarm_ros.ros.spin import make_executor
+n, got = int(sys.argv[1]), {}
+rclpy.init()
+node = Node("held_reader")
+node.create_subscription(c.message_class(c.ESTIMATES.type_name), c.ESTIMATES.name,
+                         lambda raw: got.setdefault(decode_joint_state(raw).ns, raw.hex()),
+                         c.qos_profile(c.SENSOR, keep_all=True), raw=True)
+ex = make_executor()
+ex.add_node(node)
+while node.count_publishers(c.ESTIMATES.name) == 0:
+    ex.spin_once(timeout_sec=0.02)
+time.sleep(0.5)                     # the estimator's writer has matched this reader too
+print("ready", flush=True)
+deadline = time.monotonic() + 60
+while len(got) < n and time.monotonic() < deadline:
+    ex.spin_once(timeout_sec=0.02)
+print(json.dumps(got))
+"""
+
+
+@pytest.mark.timeout(300)
+def test_a_reader_held_during_a_fast_replay_loses_no_estimate(
+        bag: Path, ros: tuple[Context, int]) -> None:
+    """The estimator's reader is a process of its own, stopped (SIGSTOP) from before the
+    replay starts until 0.5 s after it ended: the estimator waits for it
+    (:class:`~flexarm_ros.ros.pacing.AckPacer`) and it gets every estimate, the recorded
+    bytes' values. Without the wait its writer kept the last 1000 of the 2000."""
+    from flexarm_ros.ros.cdr import decode_joint_state
+
+    _, domain = ros
+    recorded = read_run(bag).series[c.ESTIMATES.name]
+    n = recorded.t.size
+    env = child_env(domain)
+    rls = subprocess.Popen([sys.executable, "-m", "flexarm_ros.runs.launch",
+                            "controllers.rls_node", "--ros-args", "-p", "lockstep:=true"],
+                           env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                           text=True)
+    reader = subprocess.Popen([sys.executable, "-c", _HELD_READER, str(n)], env=env,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert reader.stdout.readline().strip() == "ready", reader.stderr.read()[-2000:]
+        reader.send_signal(signal.SIGSTOP)
+        try:
+            player = _replay(domain, bag, "--fast", "--topics", c.HUB_STATE.name,
+                             c.PZT_SENSOR_TOPIC.name)
+            out, err = player.communicate(timeout=120)
+            time.sleep(0.5)
+        finally:
+            reader.send_signal(signal.SIGCONT)
+        assert player.returncode == 0, err
+        assert f"replayed {2 * n} messages" in out
+        got, _ = reader.communicate(timeout=120)
+    finally:
+        for proc in (reader, rls):
+            if proc.poll() is None:
+                proc.terminate()
+                proc.wait(timeout=20)
+    estimates = {int(ns): decode_joint_state(bytes.fromhex(raw))
+                 for ns, raw in json.loads(got).items()}
+    assert len(estimates) == n, f"{len(estimates)} of {n} estimates"
+    stamps = sorted(estimates)
+    assert stamps == [round(t * 1e9) for t in recorded.t]
+    np.testing.assert_allclose([estimates[s].position[0] for s in stamps],
+                               recorded.get("mode_1/position"), atol=1e-12)
+    np.testing.assert_array_equal([estimates[s].position[2] for s in stamps],
+                                  recorded.get("converged/position"))
 
 
 @pytest.mark.timeout(200)

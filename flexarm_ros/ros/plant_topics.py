@@ -33,6 +33,7 @@ from flexarm_ros.ros.cdr import (
 from flexarm_ros.ros.gate import MatchGate
 from flexarm_ros.ros.inputs import RejectionLog, subscribe_joint_states
 from flexarm_ros.ros.messages import MessageError, entry
+from flexarm_ros.ros.pacing import AckPacer
 from flexarm_ros.ros.params import SyncParams
 
 COMMANDS = {"torque": (c.TORQUE_COMMAND, c.HUB_JOINT),
@@ -83,6 +84,7 @@ class PlantTopics:
                 c.message_class(c.CLOCK_TOPIC.type_name), c.CLOCK_TOPIC.name,
                 c.qos_profile(c.CLOCK)))
         self.gate = MatchGate(node, expect_subscribers if lockstep else "", self.publishers)
+        self._pacer = AckPacer(node, self.publishers, lockstep)   # a sample counts once
         self._lockstep = lockstep
         self._estop = node.create_publisher(c.message_class(c.ESTOP.type_name), c.ESTOP.name,
                                             c.qos_profile(c.LATCHED))
@@ -133,6 +135,7 @@ class PlantTopics:
                 (s.hub_rate, s.tip_rate, truth.hub_rate), (applied_torque, 0.0, 0.0)))
         if self._lockstep:
             self.publishers[2].publish(encode_clock(ns))
+            self._pacer.sent()
 
     def flush(self, timeout_s: float = 10.0) -> None:
         """Wait until every subscriber has acknowledged what was published (a reliable
