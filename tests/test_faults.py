@@ -290,6 +290,7 @@ def test_realtime_plant_zeroes_the_torque_when_the_pd_dies(tmp_path: Path) -> No
     # a pd that hangs, then dies: the run goes on while it hangs (its process is still
     # there), so the bag shows what the plant did without commands however soon the
     # death ends the run
+    stopped_at = time.time()    # the PD's commands answer samples stamped before this
     os.kill(pd, signal.SIGSTOP)
     time.sleep(0.5)
     os.kill(pd, signal.SIGKILL)
@@ -315,10 +316,27 @@ def test_realtime_plant_zeroes_the_torque_when_the_pd_dies(tmp_path: Path) -> No
     assert all(n <= hold for _, n in runs), runs
     late = [v for v, _ in runs]
     sent = list(run.series[c.TORQUE_COMMAND.name].get("hub/effort"))
-    while late and sent:
-        if sent.pop() == late[-1]:
-            late.pop()
-    assert not late, f"held torques that no command sent: {late}"
+
+    def recorded_in_order(values: list[float]) -> bool:
+        rest, pending = list(sent), list(values)
+        while pending and rest:
+            if rest.pop() == pending[-1]:
+                pending.pop()
+        return not pending
+
+    # The bag can lack the PD's newest commands: delivered to the plant but not yet to
+    # the recorder when the PD was stopped, and never resent once it was killed (in a
+    # fresh make test, 2026-12-21: 0.129 N m held for 2 samples, the answer to the
+    # sample after the last recorded answer, the next of a falling sequence). So only a
+    # tail of `late` may be missing from the bag, and no longer than the answers the PD
+    # could still have sent: one per sample stamped after the last recorded answer and
+    # before the stop (realtime stamps are the plant's system clock).
+    unrecorded = next(j for j in range(len(late) + 1)
+                      if recorded_in_order(late[:len(late) - j]))
+    in_flight = int(np.count_nonzero((hub.t > torque_t[-1]) & (hub.t < stopped_at)))
+    assert unrecorded <= in_flight, (
+        f"held torques that no command sent: {late[len(late) - unrecorded:]}, "
+        f"{in_flight} answers unrecorded at most")
     assert after[-hold - 1:].tolist() == [0.0] * (hold + 1)
 
 
