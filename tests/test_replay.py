@@ -116,7 +116,10 @@ node.create_subscription(c.message_class(c.ESTIMATES.type_name), c.ESTIMATES.nam
                          c.qos_profile(c.SENSOR, keep_all=True), raw=True)
 ex = make_executor()
 ex.add_node(node)
+deadline = time.monotonic() + 60
 while node.count_publishers(c.ESTIMATES.name) == 0:
+    if time.monotonic() > deadline:
+        sys.exit("no estimator matched in 60 s")
     ex.spin_once(timeout_sec=0.02)
 time.sleep(0.5)                     # the estimator's writer has matched this reader too
 print("ready", flush=True)
