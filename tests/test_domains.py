@@ -43,9 +43,10 @@ def test_with_no_cool_down_the_first_free_domain_is_taken(monkeypatch: pytest.Mo
 
 
 def test_a_killed_nodes_shared_memory_ports_go_and_live_ones_stay() -> None:
-    """Fast DDS leaves a killed process's ports in /dev/shm; the next participant of the
-    domain stalls on them (flexarm_ros/ros/shm.py). A port no process maps is removed
-    with its mutex and lock files; a mapped one, and another domain's, stay."""
+    """Fast DDS leaves a killed process's ports in /dev/shm, where they piled up (and a
+    realtime test failed twice with them there; the link is not proven:
+    flexarm_ros/ros/shm.py). A port no process maps is removed with its mutex and lock
+    files; a mapped one, and another domain's, stay."""
     import mmap
     import shutil
     import tempfile

@@ -136,7 +136,8 @@ def test_a_reader_held_during_a_fast_replay_loses_no_estimate(
     """The estimator's reader is a process of its own, stopped (SIGSTOP) from before the
     replay starts until 0.5 s after it ended: the estimator waits for it
     (:class:`~flexarm_ros.ros.pacing.AckPacer`) and it gets every estimate, the recorded
-    bytes' values. Without the wait its writer kept the last 1000 of the 2000."""
+    bytes' values. Without the wait it got 1507 of the 2000 (twice): the writer's
+    keep-last history of 1000 had overwritten the rest."""
     from flexarm_ros.ros.cdr import decode_joint_state
 
     _, domain = ros

@@ -135,7 +135,7 @@ class PlantTopics:
                 (s.hub_rate, s.tip_rate, truth.hub_rate), (applied_torque, 0.0, 0.0)))
         if self._lockstep:
             self.publishers[2].publish(encode_clock(ns))
-            self._pacer.sent()
+        self._pacer.sent()              # waits in lockstep only
 
     def flush(self, timeout_s: float = 10.0) -> None:
         """Wait until every subscriber has acknowledged what was published (a reliable
