@@ -2,8 +2,8 @@
 
 Each figure is measured here, now; comparisons are ratios of runs made side by
 side in this one process. Pass section names to run only some of them:
-``python benchmarks/run.py commands threads core calls graph floor realtime scaling recorder
-profile sweep replay``.
+``python benchmarks/run.py commands threads core calls graph floor realtime rtfloor scaling
+recorder profile sweep replay``.
 """
 
 from __future__ import annotations
@@ -27,12 +27,13 @@ import math_threads  # noqa: E402
 import numpy  # noqa: E402
 import recorder  # noqa: E402
 import replay  # noqa: E402
+import rt_floor  # noqa: E402
 import scaling  # noqa: E402
 import scipy  # noqa: E402
 import sweep  # noqa: E402
 
-SECTIONS = ("commands", "threads", "core", "calls", "graph", "floor", "realtime", "scaling",
-            "recorder", "profile", "sweep", "replay")
+SECTIONS = ("commands", "threads", "core", "calls", "graph", "floor", "realtime", "rtfloor",
+            "scaling", "recorder", "profile", "sweep", "replay")
 
 
 def cpu() -> str:
@@ -117,6 +118,7 @@ def main(argv: list[str]) -> int:
         "graph": lambda: graph.lockstep() + graph.recorder_writer(),
         "floor": lambda: floor.floor(),
         "realtime": lambda: graph.realtime(),
+        "rtfloor": lambda: rt_floor.rt_floor(),
         "scaling": lambda: scaling.elements() + scaling.truncation(),
         "recorder": lambda: recorder.sustained() + _bag_size(),
         "profile": lambda: profile(),
