@@ -2,15 +2,15 @@
 
 The bare realtime graph has the graph's nodes in the grouped layout's processes (the
 plant; the five others in one) or in six, the realtime QoS, the Fast DDS profile, the
-EventsExecutor with raw bytes, messages of the graph's sizes (:mod:`floor`'s), and every
-process under ``SCHED_FIFO`` 80 with ``mlockall`` (:func:`apply_scheduling`, the nodes'
-own). The plant's ROS timer ticks at the rate, as the plant node's does; each tick
-counts a miss when the two commands answering the previous sample have not both come,
-and sends the next sample, stamped with its index. The other callbacks only pass the
-sample on, copying its stamp into what they send (8 bytes): no decoding, model,
-controller, signing or recording. Its misses are what this machine, its kernel,
-rclpy and Fast DDS leave to any node code at that rate; the rest of a real graph's are
-the nodes'.
+EventsExecutor with raw bytes, messages of the graph's sizes (:mod:`floor`'s), and the
+loop's processes under ``SCHED_FIFO`` 80 with ``mlockall`` (:func:`apply_scheduling`,
+the nodes' own; a recorder alone in its process keeps the normal scheduler, as the
+graph's does). The plant's ROS timer ticks at the rate, as the plant node's does; each
+tick counts a miss when the two commands answering the previous sample have not both
+come, and sends the next sample, stamped with its index. The other callbacks only pass
+the sample on, copying its stamp into what they send (8 bytes): no decoding, model,
+controller, signing or recording. Its misses are what this machine, its kernel, rclpy
+and Fast DDS give that message pattern at that rate, whatever the nodes compute.
 
 ``python benchmarks/rt_floor.py NODES DOMAIN RATE DURATION PRESENT`` is one process of
 it (``NODES`` and every node of the run, ``PRESENT``, comma-separated); :func:`rt_floor`
@@ -80,7 +80,7 @@ def _process(names: list[str], domain_id: int, rate: float, duration: float,
                for t, w in WRITERS.items() if w in nodes}
         expected = {t: len(present.intersection(READERS[t])) for t in pub}
         s: dict[str, Any] = {"k": 0, "cmds": 0, "pd": 0, "misses": 0, "sent": 0,
-                             "trips": [], "late": []}
+                             "trips": [], "ticks": 0}
         samples = round(rate * duration)
 
         def send(topic: str, received: bytes) -> None:     # the sample's stamp passed on
@@ -125,22 +125,18 @@ def _process(names: list[str], domain_id: int, rate: float, duration: float,
         print("ready", flush=True)
         wanted = SchedulingParams(rt_priority=PRIORITY, lock_memory=True)
         if "plant_node" not in nodes:
-            print(f"{names}: {', '.join(apply_scheduling(wanted))}", file=sys.stderr)
+            if names != ["recorder_node"]:      # alone, the recorder keeps the normal one
+                print(f"{names}: {', '.join(apply_scheduling(wanted))}", file=sys.stderr)
             spin_until(executor, lambda: False, duration + 60.0, ctx)
             return
         sys.stdin.readline()                       # go: every process is ready
-        period_ns = round(1e9 / rate)
         stamps = {t: [_stamped(data[t], k) for k in range(samples)]   # made before the run
                   for t in (c.PZT_SENSOR_TOPIC.name, c.HUB_STATE.name, c.CLOCK_TOPIC.name)}
 
         def tick() -> None:
-            now = time.perf_counter_ns()
-            if s["k"]:
-                s["late"].append((now - s["t0"] - s["k"] * period_ns) / 1e3)
-                if s["cmds"] < 2:
-                    s["misses"] += 1
-            else:
-                s["t0"] = now
+            s["ticks"] += 1
+            if s["k"] and s["cmds"] < 2:
+                s["misses"] += 1
             if s["k"] >= samples:
                 return
             s["cmds"], s["sent"] = 0, time.perf_counter_ns()
@@ -150,11 +146,9 @@ def _process(names: list[str], domain_id: int, rate: float, duration: float,
 
         nodes["plant_node"].create_timer(1.0 / rate, tick)
         print(f"{names}: {', '.join(apply_scheduling(wanted))}", file=sys.stderr)
-        spin_until(executor, lambda: s["k"] >= samples and len(s["late"]) >= samples,
-                   duration + 60.0, ctx)
+        spin_until(executor, lambda: s["ticks"] > samples, duration + 60.0, ctx)
         print(json.dumps({"samples": samples, "misses": s["misses"],
-                          "round_trip_us": _percentiles(s["trips"]),
-                          "late_us": _percentiles(s["late"])}), flush=True)
+                          "round_trip_us": _percentiles(s["trips"])}), flush=True)
     finally:
         ctx.try_shutdown()
 
