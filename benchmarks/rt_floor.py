@@ -190,7 +190,11 @@ def bare_run(layout: list[list[str]], rate: float, duration: float) -> dict[str,
             for p in procs:
                 p.terminate()
             for p in procs:
-                p.wait(timeout=30)
+                try:
+                    p.wait(timeout=30)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+                    p.wait()
     return out
 
 
