@@ -38,7 +38,7 @@ TOPICS = {t.name: t for t in (c.PZT_SENSOR_TOPIC, c.HUB_STATE, c.CLOCK_TOPIC, c.
 """The contract's rows of those topics (message type and QoS kind)."""
 
 
-def _payloads() -> dict[str, bytes]:
+def payloads() -> dict[str, bytes]:
     """One message per topic, of the size the graph sends (signed commands)."""
     sig = f"{PREFIX}pd_node:" + "0" * SIGNATURE_HEX
     return {
@@ -70,7 +70,7 @@ def bare_graph(samples: int, domain_id: int) -> float:
     try:
         names = sorted({*WRITERS.values(), *(n for r in READERS.values() for n in r)})
         nodes = {n: Node(n, context=ctx) for n in names}
-        data = _payloads()
+        data = payloads()
         pub = {t: nodes[w].create_publisher(c.message_class(TOPICS[t].type_name), t,
                                             c.qos_profile(TOPICS[t].qos))
                for t, w in WRITERS.items()}

@@ -29,7 +29,7 @@ from pathlib import Path
 from statistics import median
 from typing import Any
 
-from floor import READERS, TOPICS, WRITERS, _payloads
+from floor import READERS, TOPICS, WRITERS, payloads
 
 from flexarm_ros.ros import contract as c
 from flexarm_ros.ros.cdr import cdr_stamp_ns
@@ -74,7 +74,7 @@ def _process(names: list[str], domain_id: int, rate: float, duration: float,
     rclpy.init(context=ctx, domain_id=domain_id)
     try:
         nodes = {n: Node(n, context=ctx) for n in names}
-        data = _payloads()
+        data = payloads()
         pub = {t: nodes[w].create_publisher(c.message_class(TOPICS[t].type_name), t,
                                             c.qos_profile(TOPICS[t].qos))
                for t, w in WRITERS.items() if w in nodes}
