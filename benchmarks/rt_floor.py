@@ -31,22 +31,14 @@ from typing import Any
 
 from floor import READERS, TOPICS, WRITERS, payloads
 
+from flexarm_ros.model.latency import percentiles_us
 from flexarm_ros.ros import contract as c
 from flexarm_ros.ros.cdr import cdr_stamp_ns
 
 HERE = Path(__file__).resolve().parent
 PRIORITY = 80
-SIX = [["plant_node"], ["shaper_node"], ["pd_node"], ["rls_node"], ["ppf_node"],
-       ["recorder_node"]]
 GROUPED = [["plant_node"], ["shaper_node", "pd_node", "rls_node", "ppf_node", "recorder_node"]]
-
-
-def _percentiles(values: list[float]) -> dict[str, float]:
-    import numpy as np
-
-    a = np.asarray(values) if values else np.full(1, np.nan)
-    return {"p50": float(np.percentile(a, 50)), "p99": float(np.percentile(a, 99)),
-            "p99.9": float(np.percentile(a, 99.9)), "max": float(a.max())}
+SIX = [[name] for names in GROUPED for name in names]
 
 
 def _stamped(payload: bytes, ns: int) -> bytes:
@@ -80,7 +72,7 @@ def _process(names: list[str], domain_id: int, rate: float, duration: float,
                for t, w in WRITERS.items() if w in nodes}
         expected = {t: len(present.intersection(READERS[t])) for t in pub}
         s: dict[str, Any] = {"k": 0, "cmds": 0, "pd": 0, "misses": 0, "sent": 0,
-                             "trips": [], "ticks": 0}
+                             "trips": [], "done": False}
         samples = round(rate * duration)
 
         def send(topic: str, received: bytes) -> None:     # the sample's stamp passed on
@@ -98,7 +90,7 @@ def _process(names: list[str], domain_id: int, rate: float, duration: float,
                 return
             s["cmds"] += 1
             if s["cmds"] == 2:
-                s["trips"].append((time.perf_counter_ns() - s["sent"]) / 1e3)
+                s["trips"].append((time.perf_counter_ns() - s["sent"]) / 1e9)
 
         handlers: dict[tuple[str, str], Any] = {
             (c.PZT_SENSOR_TOPIC.name, "ppf_node"): lambda m: send(c.ACTUATOR_COMMAND.name, m),
@@ -134,10 +126,10 @@ def _process(names: list[str], domain_id: int, rate: float, duration: float,
                   for t in (c.PZT_SENSOR_TOPIC.name, c.HUB_STATE.name, c.CLOCK_TOPIC.name)}
 
         def tick() -> None:
-            s["ticks"] += 1
             if s["k"] and s["cmds"] < 2:
                 s["misses"] += 1
-            if s["k"] >= samples:
+            if s["k"] >= samples:       # the last sample's answers are counted: the end
+                s["done"] = True
                 return
             s["cmds"], s["sent"] = 0, time.perf_counter_ns()
             for t in (c.PZT_SENSOR_TOPIC.name, c.HUB_STATE.name, c.CLOCK_TOPIC.name):
@@ -146,9 +138,9 @@ def _process(names: list[str], domain_id: int, rate: float, duration: float,
 
         nodes["plant_node"].create_timer(1.0 / rate, tick)
         print(f"{names}: {', '.join(apply_scheduling(wanted))}", file=sys.stderr)
-        spin_until(executor, lambda: s["ticks"] > samples, duration + 60.0, ctx)
+        spin_until(executor, lambda: s["done"], duration + 60.0, ctx)
         print(json.dumps({"samples": samples, "misses": s["misses"],
-                          "round_trip_us": _percentiles(s["trips"])}), flush=True)
+                          "round_trip_us": percentiles_us(s["trips"])}), flush=True)
     finally:
         ctx.try_shutdown()
 
@@ -222,7 +214,7 @@ def rt_floor(repeats: int = 3, rate: float = 1000.0, duration: float = 30.0) -> 
                                  _stolen(before)))
         for kind, runs in got.items():
             shares = " / ".join(f"{m * 100:.3f} % ({st * 100:.1f} %)" for m, _, st in runs)
-            q = " | ".join(f"{median(t[k] for _, t, _ in runs):.0f}"
+            q = " | ".join(f"{median(t.get(k, float('nan')) for _, t, _ in runs):.0f}"
                            for k in ("p50", "p99", "p99.9", "max"))
             what = ("bare: callbacks that only pass the sample on" if kind == "bare"
                     else f"the graph (`{graph.SCENARIO}`)")
