@@ -1,4 +1,4 @@
-"""What the graph's messaging alone costs in one process, against the whole graph.
+"""What the graph's messaging alone costs in lockstep, per layout, against the whole graph.
 
 The bare graph has the in-process graph's nodes, topics, QoS (lockstep's: reliable,
 transient-local, readers keeping all), Fast DDS profile, subscriptions and
@@ -7,7 +7,8 @@ messages of the same sizes, and the same executor (rclpy's EventsExecutor, raw b
 but callbacks that only pass the sample on: no decoding, no model, no controller, no
 signing, no recording. Its time per sample is the floor that rclpy and Fast DDS set
 under any Python node code with this message pattern; the rest of a real sample's time
-is the nodes'.
+is the nodes'. :func:`bare_graph` is that graph in one process; in the grouped and the
+six-process layouts it is :mod:`rt_floor`'s processes in lockstep.
 """
 
 from __future__ import annotations
@@ -131,31 +132,53 @@ def bare_graph(samples: int, domain_id: int) -> float:
         ctx.try_shutdown()
 
 
+GOALS = {"one process": 5.0, "two processes (grouped)": 3.0, "six processes": 2.0}
+"""The whole-run real-time factor each layout's goal asks (issue 18)."""
+
+
 def floor(repeats: int = 5, duration: float = 15.0) -> list[str]:
-    """The bare graph against the in-process graph (scenario of the lockstep table),
-    taking turns, ``repeats`` each."""
+    """The bare graph against the graph (scenario of the lockstep table), in process and
+    in the grouped and six-process layouts (the bare ones: :mod:`rt_floor`'s processes in
+    lockstep), each pair taking turns, ``repeats`` each."""
     import graph
+    import rt_floor
 
     from flexarm_ros.runs.domains import allocate_domain
 
-    bare, real = [], []
-    for _ in range(repeats):
+    def in_process() -> float:
         with allocate_domain() as lease:
-            bare.append(bare_graph(int(duration * 1000), lease.domain_id))
-        r = graph._run(duration, in_process=True)
-        real.append(1e3 / r.realtime_factor)
-    b, g = median(bare), median(real)
-    return ["## The messaging's floor (one process, lockstep, 1 kHz)", "",
-            f"Median of {repeats}, the two taking turns; {duration:g} s simulated each.", "",
-            "| graph | per sample [us] | real-time factor | share of the graph's time |",
-            "|---|---:|---:|---:|",
-            f"| bare: the same nodes, topics, QoS and message sizes, callbacks that only "
-            f"pass the sample on | {b:.0f} | {1e3 / b:.2f} | {b / g * 100:.0f} % |",
-            f"| the graph (`{graph.SCENARIO}`, in process) | {g:.0f} | {1e3 / g:.2f} | "
-            "100 % |", "",
+            return bare_graph(int(duration * 1000), lease.domain_id)
+
+    layouts = {"one process": (in_process, {"in_process": True}),
+               "two processes (grouped)": (
+                   lambda: rt_floor.bare_run(rt_floor.GROUPED, 0.0, duration)["per_sample_us"],
+                   {"in_process": False, "grouped": True}),
+               "six processes": (
+                   lambda: rt_floor.bare_run(rt_floor.SIX, 0.0, duration)["per_sample_us"],
+                   {"in_process": False, "grouped": False})}
+    got: dict[str, tuple[list[float], list[float]]] = {k: ([], []) for k in layouts}
+    for _ in range(repeats):
+        for label, (bare, how) in layouts.items():
+            got[label][0].append(bare())
+            got[label][1].append(1e3 / graph._run(duration, **how).realtime_factor)
+    rows = []
+    for label, (bare_us, graph_us) in got.items():
+        b, g = median(bare_us), median(graph_us)
+        rows.append(f"| {label} | bare | {b:.0f} | {min(bare_us):.0f}-{max(bare_us):.0f} | "
+                    f"{1e3 / b:.2f} | {b / g * 100:.0f} % | {1e3 / GOALS[label]:.0f} |")
+        rows.append(f"| {label} | the graph | {g:.0f} | {min(graph_us):.0f}-"
+                    f"{max(graph_us):.0f} | {1e3 / g:.2f} | 100 % | |")
+    return ["## The messaging's floor (lockstep, 1 kHz)", "",
+            f"Median of {repeats}, the bare graph and the graph taking turns in each "
+            f"layout; {duration:g} s simulated each.", "",
+            "| layout | graph | per sample [us] (median) | range | real-time factor | share "
+            "of the graph's time | a sample within the goal [us] |",
+            "|---|---|---:|---:|---:|---:|---:|", *rows, "",
             f"The bare graph is rclpy's and Fast DDS's part: {len(WRITERS)} messages and "
             f"{sum(len(r) for r in READERS.values())} deliveries a sample, with the "
-            "executor's dispatch of each. The difference is the nodes' "
-            "Python: decoding, the model and the controllers, signing and checking the "
-            "commands, the recorder. The graph at 5x real time would need "
-            f"{1e3 / 5:.0f} us a sample in all.", ""]
+            "executor's dispatch of each; across processes, the commands' round trip "
+            "between the plant's process and the controllers'. The difference is the "
+            "nodes' Python: decoding, the model and the controllers, signing and checking "
+            "the commands, the recorder. The last column is the time a sample may take in "
+            "all for the layout's goal (in process 5x, grouped 3x, six processes 2x), "
+            "before start-up is counted.", ""]

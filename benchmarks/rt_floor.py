@@ -12,9 +12,14 @@ the sample on, copying its stamp into what they send (8 bytes): no decoding, mod
 controller, signing or recording. Its misses are what this machine, its kernel, rclpy
 and Fast DDS give that message pattern at that rate, whatever the nodes compute.
 
+With ``RATE`` 0 the same processes run in lockstep instead, as :mod:`floor`'s one-process
+graph does: the lockstep QoS (reliable, transient-local, readers keeping all), the normal
+scheduler, and the plant sending the next sample as soon as both commands answering the
+last have come. Its time per sample is the floor of a lockstep run in that layout.
+
 ``python benchmarks/rt_floor.py NODES DOMAIN RATE DURATION PRESENT`` is one process of
 it (``NODES`` and every node of the run, ``PRESENT``, comma-separated); :func:`rt_floor`
-starts them, and the real graph taking turns with them.
+and :func:`floor.floor` start them, and the real graph taking turns with them.
 """
 
 from __future__ import annotations
@@ -51,8 +56,8 @@ def _stamped(payload: bytes, ns: int) -> bytes:
 def _process(names: list[str], domain_id: int, rate: float, duration: float,
              present: set[str]) -> None:
     """One process of the bare graph: build ``names``, say ``ready`` once its writers
-    have their readers among the ``present`` nodes, and (the plant) tick on ``go`` and
-    print its counts."""
+    have their readers among the ``present`` nodes, and (the plant) start on ``go`` and
+    print its counts. ``rate`` 0: lockstep (``duration`` at 1 kHz of samples)."""
     import rclpy
     from rclpy.context import Context
     from rclpy.node import Node
@@ -72,8 +77,9 @@ def _process(names: list[str], domain_id: int, rate: float, duration: float,
                for t, w in WRITERS.items() if w in nodes}
         expected = {t: len(present.intersection(READERS[t])) for t in pub}
         s: dict[str, Any] = {"k": 0, "cmds": 0, "pd": 0, "misses": 0, "sent": 0,
-                             "trips": [], "done": False}
-        samples = round(rate * duration)
+                             "trips": [], "done": False, "end": 0}
+        lockstep = rate == 0
+        samples = round((rate or 1000.0) * duration)
 
         def send(topic: str, received: bytes) -> None:     # the sample's stamp passed on
             payload = data[topic]
@@ -91,6 +97,11 @@ def _process(names: list[str], domain_id: int, rate: float, duration: float,
             s["cmds"] += 1
             if s["cmds"] == 2:
                 s["trips"].append((time.perf_counter_ns() - s["sent"]) / 1e9)
+                if lockstep:                         # the next sample at once
+                    if s["k"] < samples:
+                        send_sample()
+                    else:
+                        s["end"], s["done"] = time.perf_counter_ns(), True
 
         handlers: dict[tuple[str, str], Any] = {
             (c.PZT_SENSOR_TOPIC.name, "ppf_node"): lambda m: send(c.ACTUATOR_COMMAND.name, m),
@@ -101,13 +112,14 @@ def _process(names: list[str], domain_id: int, rate: float, duration: float,
             (c.TORQUE_COMMAND.name, "plant_node"): plant_command,
             (c.ACTUATOR_COMMAND.name, "plant_node"): plant_command,
         }
-        for topic, readers in READERS.items():      # a realtime reader's QoS, as the graph's
+        for topic, readers in READERS.items():      # a reader's QoS, as the graph's
             cls = c.message_class(TOPICS[topic].type_name)
+            qos = (c.qos_profile(TOPICS[topic].qos, durable=True, keep_all=True) if lockstep
+                   else c.qos_profile(TOPICS[topic].qos))
             for r in readers:
                 if r in nodes:
                     nodes[r].create_subscription(cls, topic, handlers.get(
-                        (topic, r), lambda _: None), c.qos_profile(TOPICS[topic].qos),
-                        raw=True)
+                        (topic, r), lambda _: None), qos, raw=True)
         executor = make_executor(context=ctx)
         for node in nodes.values():
             executor.add_node(node)
@@ -116,14 +128,21 @@ def _process(names: list[str], domain_id: int, rate: float, duration: float,
             raise SystemExit(f"{names}: readers not matched in 30 s")
         print("ready", flush=True)
         wanted = SchedulingParams(rt_priority=PRIORITY, lock_memory=True)
-        if "plant_node" not in nodes:
-            if names != ["recorder_node"]:      # alone, the recorder keeps the normal one
+        realtime_loop = not lockstep and names != ["recorder_node"]   # alone, the recorder
+        if "plant_node" not in nodes:                                 # keeps the normal one
+            if realtime_loop:
                 print(f"{names}: {', '.join(apply_scheduling(wanted))}", file=sys.stderr)
-            spin_until(executor, lambda: False, duration + 60.0, ctx)
+            spin_until(executor, lambda: False, 600.0 if lockstep else duration + 60.0, ctx)
             return
         sys.stdin.readline()                       # go: every process is ready
         stamps = {t: [_stamped(data[t], k) for k in range(samples)]   # made before the run
                   for t in (c.PZT_SENSOR_TOPIC.name, c.HUB_STATE.name, c.CLOCK_TOPIC.name)}
+
+        def send_sample() -> None:
+            s["cmds"], s["sent"] = 0, time.perf_counter_ns()
+            for t in (c.PZT_SENSOR_TOPIC.name, c.HUB_STATE.name, c.CLOCK_TOPIC.name):
+                pub[t].publish(stamps[t][s["k"]])
+            s["k"] += 1
 
         def tick() -> None:
             if s["k"] and s["cmds"] < 2:
@@ -131,16 +150,21 @@ def _process(names: list[str], domain_id: int, rate: float, duration: float,
             if s["k"] >= samples:       # the last sample's answers are counted: the end
                 s["done"] = True
                 return
-            s["cmds"], s["sent"] = 0, time.perf_counter_ns()
-            for t in (c.PZT_SENSOR_TOPIC.name, c.HUB_STATE.name, c.CLOCK_TOPIC.name):
-                pub[t].publish(stamps[t][s["k"]])
-            s["k"] += 1
+            send_sample()
 
-        nodes["plant_node"].create_timer(1.0 / rate, tick)
-        print(f"{names}: {', '.join(apply_scheduling(wanted))}", file=sys.stderr)
-        spin_until(executor, lambda: s["done"], duration + 60.0, ctx)
-        print(json.dumps({"samples": samples, "misses": s["misses"],
-                          "round_trip_us": percentiles_us(s["trips"])}), flush=True)
+        start = time.perf_counter_ns()
+        if lockstep:
+            send_sample()
+            spin_until(executor, lambda: s["done"], 600.0, ctx)
+        else:
+            nodes["plant_node"].create_timer(1.0 / rate, tick)
+            print(f"{names}: {', '.join(apply_scheduling(wanted))}", file=sys.stderr)
+            spin_until(executor, lambda: s["done"], duration + 60.0, ctx)
+        out: dict[str, Any] = {"samples": samples, "misses": s["misses"],
+                               "round_trip_us": percentiles_us(s["trips"])}
+        if lockstep:
+            out["per_sample_us"] = (s["end"] - start) / 1e3 / samples if s["done"] else None
+        print(json.dumps(out), flush=True)
     finally:
         ctx.try_shutdown()
 

@@ -100,7 +100,8 @@ def profile(duration: float = 10.0) -> list[str]:
 
 
 def main(argv: list[str]) -> int:
-    """Run the chosen sections (default all) and write results.md."""
+    """Run the chosen sections (default all) and write results.md: its sections in the
+    order of :data:`SECTIONS`, those not chosen kept from the earlier file as they are."""
     chosen = argv or list(SECTIONS)
     unknown = [name for name in chosen if name not in SECTIONS]
     if unknown:
@@ -129,12 +130,12 @@ def main(argv: list[str]) -> int:
         t0 = time.perf_counter()
         print(f"benchmark {name} ...", flush=True)
         lines = steps[name]()
-        out += [*lines[:2], f"Command: `python benchmarks/run.py {name}`", "",
-                f"Measured {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())} on {cpu()}.",
-                "", *lines[2:]]
+        kept[name] = [*lines[:2], f"Command: `python benchmarks/run.py {name}`", "",
+                      f"Measured {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())} on "
+                      f"{cpu()}.", "", *lines[2:]]
         print(f"  {time.perf_counter() - t0:.0f} s", flush=True)
-        rest = [line for n in SECTIONS if n in kept for line in kept[n]]
-        (HERE / "results.md").write_text("\n".join(out + rest))  # a failure keeps these
+        sections = [line for n in SECTIONS if n in kept for line in kept[n]]
+        (HERE / "results.md").write_text("\n".join(out + sections))  # a failure keeps these
     print(f"wrote {HERE / 'results.md'}")
     return 0
 
