@@ -191,3 +191,31 @@ def test_srivc_warm_up_leaves_nothing_to_compile_when_the_actuator_acts() -> Non
     assert got["inputs"] == 3                  # torque, friction and the actuator
     assert got["before"]["regressors"] >= 1
     assert got["after"] == got["before"]
+
+
+
+_HOOK = """
+import sys
+{before}
+from flexarm_ros.model.plant_kernels import quantize
+
+assert quantize(0.26, 0.1, 8) == 0.30000000000000004      # a compiled kernel ran
+import numba.misc.coverage_support as hook
+import coverage                     # importable again once numba is in
+print(hook.coverage_available, getattr(hook, "coverage", None) is coverage)
+"""
+
+
+@pytest.mark.parametrize("before, expected", [("", "False False"),
+                                              ("import coverage", "True True")],
+                         ids=["no coverage running", "coverage imported first"])
+def test_numba_skips_its_coverage_hook_unless_coverage_runs(before: str,
+                                                             expected: str) -> None:
+    """numba imports ``coverage`` when it is installed (90 ms of each process's start);
+    a kernel module hides it from numba's import unless coverage was imported first (a
+    coverage run), and ``coverage`` stays importable either way."""
+    pytest.importorskip("coverage")
+    res = subprocess.run([sys.executable, "-c", _HOOK.format(before=before)],
+                         capture_output=True, text=True, timeout=120, cwd=REPO)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert " ".join(res.stdout.split()[-2:]) == expected

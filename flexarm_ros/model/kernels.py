@@ -15,7 +15,9 @@ from __future__ import annotations
 
 import functools
 import os
+import sys
 from collections.abc import Callable
+from types import ModuleType
 from typing import Any, TypeVar
 
 import numpy as np
@@ -25,13 +27,35 @@ F = TypeVar("F", bound=Callable[..., Any])
 ENABLED = os.environ.get("FLEXARM_JIT", "1") != "0"
 
 
+def _numba() -> ModuleType:
+    """numba, imported without its hook for ``coverage`` unless coverage is running.
+
+    numba 0.68 imports ``coverage`` whenever it is installed (``numba.misc.coverage_support``,
+    to report the lines of compiled code to a running coverage). The test extras install
+    it (colcon-core needs pytest-cov), and its import took about 90 ms of every process
+    that loads a kernel: each node, the orchestrator, a run in process (120 ms a process
+    measured from outside, numba alone). When no coverage runs in this process (it
+    would have imported ``coverage`` already), ``coverage`` is hidden for the length of
+    numba's import, and is importable again afterwards.
+    """
+    if "numba" in sys.modules:
+        return sys.modules["numba"]
+    hide = "coverage" not in sys.modules
+    if hide:
+        sys.modules["coverage"] = None  # type: ignore[assignment]  # import raises
+    try:
+        import numba
+    finally:
+        if hide and sys.modules.get("coverage", 0) is None:
+            del sys.modules["coverage"]
+    return numba
+
+
 def kernel(fn: F) -> F:
     """Compile ``fn`` in nopython mode (cached) unless ``FLEXARM_JIT=0``."""
     if not ENABLED:
         return fn
-    import numba
-
-    return numba.njit(cache=True, nogil=True)(fn)  # type: ignore[no-any-return]
+    return _numba().njit(cache=True, nogil=True)(fn)  # type: ignore[no-any-return]
 
 
 def record(dtype: np.dtype) -> np.recarray:
@@ -57,8 +81,7 @@ def bind(fn: Callable[..., Any], *fixed: Any, floats: int) -> Callable[..., Any]
     """
     if not ENABLED:
         return functools.partial(fn, *fixed)
-    import numba
-
+    numba = _numba()
     sig = tuple(fn.typeof_pyval(a) for a in fixed) + (numba.float64,) * floats  # type: ignore[attr-defined]
     fn.compile(sig)                                                             # type: ignore[attr-defined]
     return functools.partial(fn.overloads[sig].entry_point, *fixed)            # type: ignore[attr-defined]
