@@ -7,15 +7,13 @@ messages of the same sizes, and the same executor (rclpy's EventsExecutor, raw b
 but callbacks that only pass the sample on: no decoding, no model, no controller, no
 signing, no recording. Its time per sample is the floor that rclpy and Fast DDS set
 under any Python node code with this message pattern; the rest of a real sample's time
-is the nodes'. :func:`bare_graph` is that graph in one process; in the grouped and the
-six-process layouts it is :mod:`rt_floor`'s processes in lockstep.
+is the nodes'. The bare processes are :mod:`rt_floor`'s, in lockstep; this module holds
+the pattern they share (who writes and who reads each topic, and the messages' sizes).
 """
 
 from __future__ import annotations
 
-import time
 from statistics import median
-from typing import Any
 
 from flexarm_ros.ros import contract as c
 from flexarm_ros.ros.authority import PREFIX, SIGNATURE_HEX
@@ -56,106 +54,28 @@ def payloads() -> dict[str, bytes]:
     }
 
 
-def bare_graph(samples: int, domain_id: int) -> float:
-    """Wall time per sample [us] of the bare graph over ``samples`` lockstep samples."""
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.node import Node
-
-    from flexarm_ros.ros.dds_profile import use_profile
-    from flexarm_ros.ros.spin import make_executor, spin_until
-
-    ctx = Context()
-    use_profile()                       # the graph's discovery and heartbeat settings
-    rclpy.init(context=ctx, domain_id=domain_id)
-    try:
-        names = sorted({*WRITERS.values(), *(n for r in READERS.values() for n in r)})
-        nodes = {n: Node(n, context=ctx) for n in names}
-        data = payloads()
-        pub = {t: nodes[w].create_publisher(c.message_class(TOPICS[t].type_name), t,
-                                            c.qos_profile(TOPICS[t].qos))
-               for t, w in WRITERS.items()}
-        state = {"k": 0, "cmds": 0, "pd": 0}
-        end = [0.0]             # when the last sample's commands came (spin_until checks late)
-
-        def send(topic: str) -> None:
-            pub[topic].publish(data[topic])
-
-        def sample() -> None:
-            state["cmds"] = 0
-            for t in (c.PZT_SENSOR_TOPIC.name, c.HUB_STATE.name, c.CLOCK_TOPIC.name):
-                send(t)
-
-        def plant_command(_: bytes) -> None:
-            state["cmds"] += 1
-            if state["cmds"] == 2:
-                state["k"] += 1
-                if state["k"] < samples:
-                    sample()
-                else:
-                    end[0] = time.perf_counter()
-
-        def pd_input(_: bytes) -> None:          # the PD answers once hub and reference are in
-            state["pd"] += 1
-            if state["pd"] == 2:
-                state["pd"] = 0
-                send(c.TORQUE_COMMAND.name)
-
-        handlers: dict[tuple[str, str], Any] = {
-            (c.PZT_SENSOR_TOPIC.name, "ppf_node"): lambda _: send(c.ACTUATOR_COMMAND.name),
-            (c.PZT_SENSOR_TOPIC.name, "rls_node"): lambda _: send(c.ESTIMATES.name),
-            (c.HUB_STATE.name, "shaper_node"): lambda _: send(c.REFERENCE.name),
-            (c.HUB_STATE.name, "pd_node"): pd_input,
-            (c.REFERENCE.name, "pd_node"): pd_input,
-            (c.TORQUE_COMMAND.name, "plant_node"): plant_command,
-            (c.ACTUATOR_COMMAND.name, "plant_node"): plant_command,
-        }
-        for topic, readers in READERS.items():     # a lockstep reader's QoS, as the graph's
-            qos = c.qos_profile(TOPICS[topic].qos, durable=True, keep_all=True)
-            cls = c.message_class(TOPICS[topic].type_name)
-            for r in readers:
-                nodes[r].create_subscription(cls, topic, handlers.get((topic, r),
-                                                                      lambda _: None),
-                                             qos, raw=True)
-        executor = make_executor(context=ctx)
-        for node in nodes.values():
-            executor.add_node(node)
-        spin_until(executor, lambda: all(p.get_subscription_count() == len(READERS[t])
-                                         for t, p in pub.items()), 10.0, ctx)
-        t0 = time.perf_counter()
-        sample()
-        spin_until(executor, lambda: state["k"] >= samples, 300.0, ctx)
-        wall = end[0] - t0
-        executor.shutdown()
-        return 1e6 * wall / samples
-    finally:
-        ctx.try_shutdown()
-
-
 GOALS = {"one process": 5.0, "two processes (grouped)": 3.0, "six processes": 2.0}
 """The whole-run real-time factor each layout's goal asks (issue 18)."""
 
 
 def floor(repeats: int = 5, duration: float = 15.0) -> list[str]:
-    """The bare graph against the graph (scenario of the lockstep table), in process and
-    in the grouped and six-process layouts (the bare ones: :mod:`rt_floor`'s processes in
-    lockstep), each pair taking turns, ``repeats`` each."""
+    """The bare graph (:mod:`rt_floor`'s processes in lockstep) against the graph
+    (scenario of the lockstep table), in process and in the grouped and six-process
+    layouts, each pair taking turns, ``repeats`` each."""
     import graph
     import rt_floor
 
-    from flexarm_ros.runs.domains import allocate_domain
+    def processes(layout: list[list[str]]) -> float:
+        us = rt_floor.bare_run(layout, 0.0, duration)["per_sample_us"]
+        if us is None:
+            raise RuntimeError("the bare lockstep graph did not finish in 600 s")
+        return float(us)
 
-    def in_process() -> float:
-        with allocate_domain() as lease:
-            return bare_graph(int(duration * 1000), lease.domain_id)
-
-    layouts = {"one process": (in_process, {"in_process": True}),
-               "two processes (grouped)": (
-                   lambda: rt_floor.bare_run(rt_floor.GROUPED, 0.0, duration)["per_sample_us"],
-                   {"in_process": False, "grouped": True}),
-               "six processes": (
-                   lambda: rt_floor.bare_run(rt_floor.SIX, 0.0, duration)["per_sample_us"],
-                   {"in_process": False, "grouped": False})}
+    layouts = {"one process": (lambda: processes(rt_floor.ONE), {"in_process": True}),
+               "two processes (grouped)": (lambda: processes(rt_floor.GROUPED),
+                                           {"in_process": False, "grouped": True}),
+               "six processes": (lambda: processes(rt_floor.SIX),
+                                 {"in_process": False, "grouped": False})}
     got: dict[str, tuple[list[float], list[float]]] = {k: ([], []) for k in layouts}
     for _ in range(repeats):
         for label, (bare, how) in layouts.items():

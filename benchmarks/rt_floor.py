@@ -12,10 +12,11 @@ the sample on, copying its stamp into what they send (8 bytes): no decoding, mod
 controller, signing or recording. Its misses are what this machine, its kernel, rclpy
 and Fast DDS give that message pattern at that rate, whatever the nodes compute.
 
-With ``RATE`` 0 the same processes run in lockstep instead, as :mod:`floor`'s one-process
-graph does: the lockstep QoS (reliable, transient-local, readers keeping all), the normal
-scheduler, and the plant sending the next sample as soon as both commands answering the
-last have come. Its time per sample is the floor of a lockstep run in that layout.
+With ``RATE`` 0 the same processes run in lockstep instead (also all six in one process,
+:data:`ONE`), for :func:`floor.floor`: the lockstep QoS (reliable, transient-local,
+readers keeping all), the normal scheduler, and the plant sending the next sample as soon
+as both commands answering the last have come. Its time per sample is the floor of a
+lockstep run in that layout.
 
 ``python benchmarks/rt_floor.py NODES DOMAIN RATE DURATION PRESENT`` is one process of
 it (``NODES`` and every node of the run, ``PRESENT``, comma-separated); :func:`rt_floor`
@@ -44,6 +45,8 @@ HERE = Path(__file__).resolve().parent
 PRIORITY = 80
 GROUPED = [["plant_node"], ["shaper_node", "pd_node", "rls_node", "ppf_node", "recorder_node"]]
 SIX = [[name] for names in GROUPED for name in names]
+ONE = [[name for names in GROUPED for name in names]]
+"""The process layouts: grouped (the plant; the five others in one), six, and one."""
 
 
 def _stamped(payload: bytes, ns: int) -> bytes:

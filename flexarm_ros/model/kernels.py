@@ -32,11 +32,12 @@ def _numba() -> ModuleType:
 
     numba 0.68 imports ``coverage`` whenever it is installed (``numba.misc.coverage_support``,
     to report the lines of compiled code to a running coverage). The test extras install
-    it (colcon-core needs pytest-cov), and its import took about 90 ms of every process
-    that loads a kernel: each node, the orchestrator, a run in process (120 ms a process
-    measured from outside, numba alone). When no coverage runs in this process (it
-    would have imported ``coverage`` already), ``coverage`` is hidden for the length of
-    numba's import, and is importable again afterwards.
+    it (colcon-core needs pytest-cov): 90 ms of ``python -X importtime`` in every process
+    that loads a kernel (each node, the orchestrator, a run in process), 50-60 ms of such
+    a process's start measured from outside (benchmarks/results.md, "Whole commands").
+    When no coverage runs in this process (it would have imported ``coverage`` already),
+    ``coverage`` is hidden for the length of numba's import, and is importable again
+    afterwards.
     """
     if "numba" in sys.modules:
         return sys.modules["numba"]
