@@ -65,21 +65,21 @@ def floor(repeats: int = 5, duration: float = 15.0) -> list[str]:
     import graph
     import rt_floor
 
-    def processes(layout: list[list[str]]) -> float:
+    def bare(layout: list[list[str]]) -> float:
         us = rt_floor.bare_run(layout, 0.0, duration)["per_sample_us"]
         if us is None:
-            raise RuntimeError("the bare lockstep graph did not finish in 600 s")
+            raise RuntimeError("the bare lockstep graph did not finish in "
+                               f"{rt_floor.LOCKSTEP_LIMIT_S:g} s")
         return float(us)
 
-    layouts = {"one process": (lambda: processes(rt_floor.ONE), {"in_process": True}),
-               "two processes (grouped)": (lambda: processes(rt_floor.GROUPED),
+    layouts = {"one process": (rt_floor.ONE, {"in_process": True}),
+               "two processes (grouped)": (rt_floor.GROUPED,
                                            {"in_process": False, "grouped": True}),
-               "six processes": (lambda: processes(rt_floor.SIX),
-                                 {"in_process": False, "grouped": False})}
+               "six processes": (rt_floor.SIX, {"in_process": False, "grouped": False})}
     got: dict[str, tuple[list[float], list[float]]] = {k: ([], []) for k in layouts}
     for _ in range(repeats):
-        for label, (bare, how) in layouts.items():
-            got[label][0].append(bare())
+        for label, (layout, how) in layouts.items():
+            got[label][0].append(bare(layout))
             got[label][1].append(1e3 / graph._run(duration, **how).realtime_factor)
     rows = []
     for label, (bare_us, graph_us) in got.items():

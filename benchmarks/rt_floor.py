@@ -43,6 +43,8 @@ from flexarm_ros.ros.cdr import cdr_stamp_ns
 
 HERE = Path(__file__).resolve().parent
 PRIORITY = 80
+LOCKSTEP_LIMIT_S = 600.0
+"""How long a lockstep bare run may take before its processes give up [s]."""
 GROUPED = [["plant_node"], ["shaper_node", "pd_node", "rls_node", "ppf_node", "recorder_node"]]
 SIX = [[name] for names in GROUPED for name in names]
 ONE = [[name for names in GROUPED for name in names]]
@@ -135,7 +137,8 @@ def _process(names: list[str], domain_id: int, rate: float, duration: float,
         if "plant_node" not in nodes:                                 # keeps the normal one
             if realtime_loop:
                 print(f"{names}: {', '.join(apply_scheduling(wanted))}", file=sys.stderr)
-            spin_until(executor, lambda: False, 600.0 if lockstep else duration + 60.0, ctx)
+            limit = LOCKSTEP_LIMIT_S if lockstep else duration + 60.0
+            spin_until(executor, lambda: False, limit, ctx)
             return
         sys.stdin.readline()                       # go: every process is ready
         stamps = {t: [_stamped(data[t], k) for k in range(samples)]   # made before the run
@@ -158,7 +161,7 @@ def _process(names: list[str], domain_id: int, rate: float, duration: float,
         start = time.perf_counter_ns()
         if lockstep:
             send_sample()
-            spin_until(executor, lambda: s["done"], 600.0, ctx)
+            spin_until(executor, lambda: s["done"], LOCKSTEP_LIMIT_S, ctx)
         else:
             nodes["plant_node"].create_timer(1.0 / rate, tick)
             print(f"{names}: {', '.join(apply_scheduling(wanted))}", file=sys.stderr)

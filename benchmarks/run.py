@@ -108,7 +108,7 @@ def main(argv: list[str]) -> int:
         print(f"benchmarks/run.py: unknown section {unknown[0]!r}; allowed: "
               f"{', '.join(SECTIONS)}", file=sys.stderr)
         return 2
-    kept = _earlier_sections(HERE / "results.md", chosen)
+    by_section = _earlier_sections(HERE / "results.md", chosen)
     out = ["# Benchmarks", "", "Written by `make bench` (`python benchmarks/run.py`).", "",
            *machine()]
     steps = {
@@ -130,11 +130,11 @@ def main(argv: list[str]) -> int:
         t0 = time.perf_counter()
         print(f"benchmark {name} ...", flush=True)
         lines = steps[name]()
-        kept[name] = [*lines[:2], f"Command: `python benchmarks/run.py {name}`", "",
+        by_section[name] = [*lines[:2], f"Command: `python benchmarks/run.py {name}`", "",
                       f"Measured {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())} on "
                       f"{cpu()}.", "", *lines[2:]]
         print(f"  {time.perf_counter() - t0:.0f} s", flush=True)
-        sections = [line for n in SECTIONS if n in kept for line in kept[n]]
+        sections = [line for n in SECTIONS if n in by_section for line in by_section[n]]
         (HERE / "results.md").write_text("\n".join(out + sections))  # a failure keeps these
     print(f"wrote {HERE / 'results.md'}")
     return 0

@@ -193,7 +193,6 @@ def test_srivc_warm_up_leaves_nothing_to_compile_when_the_actuator_acts() -> Non
     assert got["after"] == got["before"]
 
 
-
 _HOOK = """
 import sys
 {before}
