@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
 import itertools
 import json
 import math
@@ -10,6 +12,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -338,6 +341,66 @@ def test_realtime_plant_zeroes_the_torque_when_the_pd_dies(tmp_path: Path) -> No
         f"held torques that no command sent: {late[len(late) - unrecorded:]}, "
         f"{in_flight} answers unrecorded at most")
     assert after[-hold - 1:].tolist() == [0.0] * (hold + 1)
+
+
+@pytest.mark.timeout(300)
+@pytest.mark.realtime   # a realtime run: make test runs it alone, after the rest
+def test_a_recorder_behind_at_a_failure_still_records_the_plant_to_its_end(
+        tmp_path: Path) -> None:
+    # A loaded machine (CI, 2 cores) lets the recorder fall behind the realtime plant; a
+    # failure then ended the run with a SIGINT that threw away what the recorder had
+    # received but not yet handled, 0.9 s of the plant's samples (so the watchdog test
+    # above failed there). Here the recorder's Python thread is stopped from just before
+    # the PD dies until the orchestrator has stopped the plant, while its Fast DDS threads
+    # take in the samples: every sample the plant published must be in the bag.
+    proc = _start_run(tmp_path, "pd", "--realtime", "--duration", "20")
+    _wait_for_progress(proc, tmp_path, 300_000)
+    nodes = _children(proc.pid)
+    plant = nodes["plant_node"]
+    with _stopped_main_thread(nodes["recorder_node"]):
+        time.sleep(0.05)
+        os.kill(nodes["pd_node"], signal.SIGKILL)
+        deadline = time.monotonic() + 30
+        while _alive(plant) and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert not _alive(plant), "the orchestrator did not stop the plant"
+        time.sleep(0.5)     # the orchestrator has turned to the recorder by now
+    out, _ = proc.communicate(timeout=120)
+    result = json.loads(out)
+    assert result["status"] == 1 and "pd_node died" in result["reason"]
+    hub = read_run(Path(result["bag"])).series[c.HUB_STATE.name]
+    # the plant's own count (its summary): samples 0 to `steps`, each in the bag once
+    assert hub.t.size == result["steps"] + 1, (hub.t.size, result["steps"])
+    gaps = np.diff(hub.t)
+    assert gaps.max() < 1.5 / result["rate_hz"], f"samples lost: a gap of {gaps.max():.4f} s"
+
+
+@contextlib.contextmanager
+def _stopped_main_thread(pid: int) -> Iterator[None]:
+    """Process ``pid``'s main thread, where rclpy runs its callbacks, stopped while the
+    block runs, and its other threads (Fast DDS's receivers) running: the main thread
+    alone is seized and interrupted with ptrace (it goes on when this process detaches,
+    or ends)."""
+    libc = ctypes.CDLL(None, use_errno=True)
+    libc.ptrace.argtypes = [ctypes.c_long, ctypes.c_long, ctypes.c_void_p, ctypes.c_void_p]
+    seize, interrupt, detach = 0x4206, 0x4207, 17
+    if libc.ptrace(seize, pid, None, None) != 0:
+        raise OSError(ctypes.get_errno(), f"ptrace(PTRACE_SEIZE, {pid})")
+    try:
+        libc.ptrace(interrupt, pid, None, None)
+        os.waitpid(pid, 0x40000000)             # __WALL: until the thread has stopped
+        yield
+    finally:
+        libc.ptrace(detach, pid, None, None)
+
+
+def _alive(pid: int) -> bool:
+    """Whether process ``pid`` is there and not a zombie."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
 
 
 @pytest.mark.timeout(300)

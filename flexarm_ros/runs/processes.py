@@ -229,6 +229,10 @@ def _run(p: Plan, request: RunRequest, domain_id: int, progress: Progress | None
             deadline = time.monotonic() + POST_FAILURE_S
             while time.monotonic() < deadline:
                 spin_poll()
+        _stop(procs, [n for n in order if n != recorder_proc and n in procs])
+        if recorder_proc in procs and procs[recorder_proc].poll() is None:
+            _drain_recorder(monitor, lambda: ex.spin_once(timeout_sec=POLL_S), check,
+                            procs[recorder_proc])
         raise
     finally:
         _stop(procs, [n for n in order if n != recorder_proc and n in procs])
@@ -236,6 +240,32 @@ def _run(p: Plan, request: RunRequest, domain_id: int, progress: Progress | None
         launcher.close()
         monitor.destroy_node()
         ctx.try_shutdown()
+
+
+DRAIN_AFTER_FAILURE_S = 10.0
+"""After a failure, how long the recorder may take to record what is still on its way to
+it (``~/finish``, as at a run's end) before it is stopped with SIGINT [s]."""
+
+
+def _drain_recorder(monitor: Any, spin: Callable[[], None], check: Callable[[], None],
+                    recorder: Process) -> None:
+    """After a failure, once the other nodes are stopped: ask the recorder to finish (it
+    closes once nothing has come for ``drain_s``) and wait for it to exit, for at most
+    :data:`DRAIN_AFTER_FAILURE_S` or until a Ctrl-C. A recorder that has fallen behind
+    (a loaded machine: 0.9 s of the plant's samples in a CI run) still holds what the
+    plant published in its readers' history, which a SIGINT would have thrown away."""
+    deadline = time.monotonic() + DRAIN_AFTER_FAILURE_S
+
+    def spin_checked() -> None:
+        spin()
+        check()
+
+    try:
+        call_service(monitor, spin_checked, "/recorder_node/finish", DRAIN_AFTER_FAILURE_S)
+        while recorder.poll() is None and time.monotonic() < deadline:
+            spin_checked()
+    except (RunError, KeyboardInterrupt):   # no answer, or Ctrl-C: it is stopped anyway
+        return
 
 
 PROBLEMS = ("[FATAL]", "[ERROR]", "[WARN]", ": error:", "Error:", "Exception:")
