@@ -45,7 +45,7 @@ class PlantNode(Node):
                            p.command_key_file, p.allowed_commanders, self._on_estop)
         serve_trigger(self, "~/start", lambda: self.start() or "started")
         self.create_timer(0.05 if self.lockstep else 1.0 / p.rate_hz, quiet_at_shutdown(
-            self, self._on_watch) if self.lockstep else self._on_tick)
+            self, self._on_watch if self.lockstep else self._on_tick))
         schedule(self)
         self.diagnostics = Diagnostics(self, lambda last: plant_health(
             self.run, self.rejections, last), lockstep=self.lockstep)

@@ -171,6 +171,26 @@ def test_commands_beyond_the_limits_never_reach_the_plant() -> None:
 
 
 @pytest.mark.timeout(60)
+def test_a_realtime_plant_ticking_into_a_ctrl_c_ends_quietly() -> None:
+    # A Ctrl-C (rclpy's handler shuts the context down) between a realtime tick's step
+    # and its publish raised "publisher's context is invalid" out of the timer: the
+    # executor logged [FATAL] with a traceback, and the node said "interrupted while
+    # starting" (seen in a plant's log in make test). The tick after the shutdown must
+    # end quietly, as the lockstep plant's callbacks do.
+    with ros_context() as (ctx, _):
+        plant = PlantNode(context=ctx, parameter_overrides=[
+            Parameter("mode", value="realtime"), Parameter("rate_hz", value=200.0),
+            Parameter("autostart", value=False)])
+        plant.start()
+        (tick,) = [t.callback for t in plant.timers if t.timer_period_ns == 5_000_000]
+        tick()                                   # a step, its sample published
+        ctx.shutdown()
+        tick()                                   # the step, then a publish that cannot go
+        assert plant.plant.k == 2
+        plant.destroy_node()
+
+
+@pytest.mark.timeout(60)
 def test_realtime_watchdog_zeroes_the_inputs_within_two_samples() -> None:
     rate, stop_after = 200.0, 60
     with ros_context() as (ctx, _):
@@ -369,8 +389,11 @@ def test_a_recorder_behind_at_a_failure_still_records_the_plant_to_its_end(
     result = json.loads(out)
     assert result["status"] == 1 and "pd_node died" in result["reason"]
     hub = read_run(Path(result["bag"])).series[c.HUB_STATE.name]
-    # the plant's own count (its summary): samples 0 to `steps`, each in the bag once
-    assert hub.t.size == result["steps"] + 1, (hub.t.size, result["steps"])
+    # the plant's own count (its summary): samples 0 to `steps`, each in the bag once,
+    # but for the last when the orchestrator's SIGINT came between its step and its
+    # publish (2706 of 2707 in one make test; the code before this lost 145 of 2710)
+    assert result["steps"] <= hub.t.size <= result["steps"] + 1, (hub.t.size,
+                                                                  result["steps"])
     gaps = np.diff(hub.t)
     assert gaps.max() < 1.5 / result["rate_hz"], f"samples lost: a gap of {gaps.max():.4f} s"
 
