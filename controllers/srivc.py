@@ -203,6 +203,13 @@ class Check(NamedTuple):
     """1 - sum (y - x_hat)^2 / sum (y - mean y)^2."""
 
 
+WARM_START_FIT = 0.5
+"""A check starts its refinement from the last estimate only if that explained at least
+this share of the record (fit, 1 - :attr:`SrivcEstimator.error`); else from the
+bootstrap regression. Not the paper's (its RLS has no refinement): a fit under a half
+is a model of something else, most often of the noise before any excitation."""
+
+
 class SrivcEstimator:
     """SRIVC on G21 with the flag of the module docstring; the paper's estimator's
     interface (:class:`~controllers.rls.RlsEstimator`)."""
@@ -384,16 +391,36 @@ class SrivcEstimator:
         if count == self._solved_count and self.checks:   # a frozen record: same answer
             self.checks.append(self.checks[-1]._replace(k=self.k))
             return self._flag()
-        rec, mb = self.record, self.m + 1
+        rec = self.record
         series = [rec.u, rec.friction][:self.base_inputs]
         if np.any(rec.actuator[:count] != 0.0):   # a record the PPF acted in
             series.append(rec.actuator)
         if len(series) != self.inputs:
             self.inputs, self.theta = len(series), None
+        # From the last estimate, unless it explained less than WARM_START_FIT of the
+        # record: then from the regression again. A record that begins with the plant at
+        # rest and noise alone gives a stable model of the noise (6.76 / 18.74 Hz, fit
+        # 0.011, against 1.71 / 10.43 Hz on config/rig.yaml); once the slew came, every
+        # refinement from it was unstable, and the estimator kept it and never flagged.
+        warm = self.theta is not None and 1.0 - self._error >= WARM_START_FIT
+        start = self.theta if warm else self._bootstrap(count)
+        refined = None if start is None else self._refine(start, series, count)
+        if refined is None:
+            return False                 # keep the last stable estimate, and no flag
+        theta, sums = refined
+        self.theta = theta
+        self._sc.has_estimate = True
+        self._solved_count = count
+        self._publish(theta, sums, count)
+        return self._flag()
+
+    def _refine(self, theta: Array, series: list[Array], count: int
+                ) -> tuple[Array, Sums] | None:
+        """``iterations`` SRIVC refinements of ``theta`` on the record's ``count``
+        samples (step 2 of the module docstring): the estimate and its normal sums, or
+        None if a step is singular or leaves an unstable denominator."""
+        rec, mb = self.record, self.m + 1
         top = self.inputs * mb
-        theta = self.theta if self.theta is not None else self._bootstrap(count)
-        if theta is None:
-            return False
         in_st, y_st, x_st, xhat = self._states
         sums = None
         for _ in range(self.s.iterations):
@@ -412,16 +439,12 @@ class SrivcEstimator:
             try:
                 new = np.linalg.solve(sums.zeta_phi, sums.zeta_z)
             except np.linalg.LinAlgError:
-                return False
+                return None
             if not is_stable(new[top:]):
-                return False             # keep the last stable estimate, and no flag
+                return None
             theta = new
         assert sums is not None
-        self.theta = theta
-        self._sc.has_estimate = True
-        self._solved_count = count
-        self._publish(theta, sums, count)
-        return self._flag()
+        return theta, sums
 
     def _prefilter(self, a: Array) -> tuple[Array, Array, Array, Array]:
         """``1/A_hat``: ZOH matrices (torque) and polynomial-hold matrices (sensor)."""

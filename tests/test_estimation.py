@@ -145,6 +145,32 @@ def test_an_estimator_started_late_converges_right_or_waits(method: str) -> None
         assert not r.wrong_flag, (start, r.estimates_hz, r.truth_hz)
 
 
+@pytest.mark.timeout(300)
+def test_srivc_started_at_rest_before_a_slew_flags_on_it_whatever_its_start(
+        tmp_path) -> None:
+    """config/rig.yaml at 500 Hz (as tests/test_late_start.py runs the graph), the slew
+    at 6 s, the estimator started at 40 times from 1.0 to 2.96 s (every 50.3 ms: on no
+    grid of the sample period or the 0.25 s checks). Its record begins with the plant at
+    rest and noise alone; the slew must bring the flag with both modes within 1 %.
+    Before the fix in SrivcEstimator.solve, 10 of these 40 starts never flagged: a stable
+    model of the noise, from which every refinement after the slew was unstable."""
+    config = tmp_path / "late.yaml"
+    config.write_text(f"base: {REPO / 'config' / 'rig.yaml'}\n"
+                      "reference: {start_s: 6.0}\nplant: {rate_hz: 500.0}\n")
+    cfg = load_scenario("pd_appf").config(config)
+    truth = modes_of(cfg.model).frequencies_hz[:2]
+    waited = []
+    for start in 1.0 + 0.0503 * np.arange(40):
+        h = run_closed_loop(cfg, 9.0, True, estimator_start_s=float(start))
+        if h.flag_time_s is None:
+            waited.append((round(float(start), 4), h.final_estimates_hz.round(2).tolist()))
+            continue
+        assert h.flag_time_s > 6.0, (start, h.flag_time_s)
+        np.testing.assert_allclose(h.final_estimates_hz, truth, rtol=1e-2,
+                                   err_msg=f"started at {start:.4f} s")
+    assert not waited, f"no flag (start [s], estimates [Hz]): {waited}"
+
+
 def test_the_one_exponential_hold_equals_the_quadrature() -> None:
     a, b = companion(4, 2.0)
     w = 2 * math.pi * 4
