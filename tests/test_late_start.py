@@ -114,7 +114,11 @@ def _late_graph(tmp_path: Path, slew_at_s: float, late_s: float, duration_s: flo
 def test_rls_node_started_before_a_slew_converges_on_it(tmp_path: Path) -> None:
     """The plant idles at 0 rad, rls_node starts 1 s into the stream, the slew comes at
     6 s of plant time: the flag rises on it, with both modes within 1 %."""
-    got, truth, log = _late_graph(tmp_path, slew_at_s=6.0, late_s=1.0, duration_s=12.0)
+    # 16 s: in the graph the flag comes 1.6-2.9 s after the slew in most runs, but
+    # later in a few (10.2, 10.6 and 11.0 s in 42 runs on 2026-12-21, and after 12 s,
+    # the run's end then, in one of 13 more), with the estimates right; the ROS-free
+    # loop flags at 8.07-8.40 s for every start from 1.0 to 5.5 s
+    got, truth, log = _late_graph(tmp_path, slew_at_s=6.0, late_s=1.0, duration_s=16.0)
     assert got, "rls_node published nothing"
     assert got[0][0] > 0.5                               # it did join late
     if got[0][0] > 5.5:
