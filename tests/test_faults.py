@@ -369,7 +369,7 @@ def test_a_recorder_behind_at_a_failure_still_records_the_plant_to_its_end(
         tmp_path: Path) -> None:
     # A loaded machine (CI, 2 cores) lets the recorder fall behind the realtime plant; a
     # failure then ended the run with a SIGINT that threw away what the recorder had
-    # received but not yet handled, 0.9 s of the plant's samples (so the watchdog test
+    # received but not yet handled, at least 0.7 s of the plant's samples (so the watchdog test
     # above failed there). Here the recorder's Python thread is stopped from just before
     # the PD dies until the orchestrator has stopped the plant, while its Fast DDS threads
     # take in the samples: every sample the plant published must be in the bag.

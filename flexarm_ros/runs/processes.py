@@ -175,6 +175,10 @@ def _run(p: Plan, request: RunRequest, domain_id: int, progress: Progress | None
         ex.spin_until_future_complete(never, timeout_sec=POLL_S)
         check()
 
+    def stop_others() -> None:
+        """Stop every node process the run started but the recorder's."""
+        _stop(procs, [n for n in order if n != recorder_proc and n in procs])
+
     def alive(finished_ok: tuple[str, ...] = ()) -> None:
         for name, proc in procs.items():
             code = proc.poll()
@@ -229,13 +233,13 @@ def _run(p: Plan, request: RunRequest, domain_id: int, progress: Progress | None
             deadline = time.monotonic() + POST_FAILURE_S
             while time.monotonic() < deadline:
                 spin_poll()
-        _stop(procs, [n for n in order if n != recorder_proc and n in procs])
+        stop_others()
         if recorder_proc in procs and procs[recorder_proc].poll() is None:
             _drain_recorder(monitor, lambda: ex.spin_once(timeout_sec=POLL_S), check,
                             procs[recorder_proc])
         raise
     finally:
-        _stop(procs, [n for n in order if n != recorder_proc and n in procs])
+        stop_others()
         _stop(procs, [recorder_proc] if recorder_proc in procs else [])
         launcher.close()
         monitor.destroy_node()
@@ -252,7 +256,7 @@ def _drain_recorder(monitor: Any, spin: Callable[[], None], check: Callable[[], 
     """After a failure, once the other nodes are stopped: ask the recorder to finish (it
     closes once nothing has come for ``drain_s``) and wait for it to exit, for at most
     :data:`DRAIN_AFTER_FAILURE_S` or until a Ctrl-C. A recorder that has fallen behind
-    (a loaded machine: 0.9 s of the plant's samples in a CI run) still holds what the
+    (a loaded machine: at least 0.7 s of the plant's samples in a CI run) still holds what the
     plant published in its readers' history, which a SIGINT would have thrown away."""
     deadline = time.monotonic() + DRAIN_AFTER_FAILURE_S
 
