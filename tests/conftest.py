@@ -82,6 +82,23 @@ def _take_ctrl_c() -> None:
         signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
+def alive(pid: int) -> bool:
+    """Whether process ``pid`` is there and not a zombie."""
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+def gone(pids: list[int], timeout_s: float) -> list[int]:
+    """Wait up to ``timeout_s`` for the processes ``pids`` to end; those still alive."""
+    deadline = time.monotonic() + timeout_s
+    while (left := [p for p in pids if alive(p)]) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    return left
+
+
 def proc_table() -> dict[int, tuple[int, int, list[str]]]:
     """Every process: pid -> (parent pid, session id, command line split on NUL and
     spaces; a forked node's title is its command line with spaces)."""

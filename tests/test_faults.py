@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import proc_table
+from conftest import gone, proc_table
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosbags.highlevel import AnyReader
@@ -380,10 +380,7 @@ def test_a_recorder_behind_at_a_failure_still_records_the_plant_to_its_end(
     with _stopped_main_thread(nodes["recorder_node"]):
         time.sleep(0.05)
         os.kill(nodes["pd_node"], signal.SIGKILL)
-        deadline = time.monotonic() + 30
-        while _alive(plant) and time.monotonic() < deadline:
-            time.sleep(0.02)
-        assert not _alive(plant), "the orchestrator did not stop the plant"
+        assert not gone([plant], 30), "the orchestrator did not stop the plant"
         time.sleep(0.5)     # the orchestrator has turned to the recorder by now
     out, _ = proc.communicate(timeout=120)
     result = json.loads(out)
@@ -415,15 +412,6 @@ def _stopped_main_thread(pid: int) -> Iterator[None]:
         yield
     finally:
         libc.ptrace(detach, pid, None, None)
-
-
-def _alive(pid: int) -> bool:
-    """Whether process ``pid`` is there and not a zombie."""
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
-    except FileNotFoundError:
-        return False
 
 
 @pytest.mark.timeout(300)

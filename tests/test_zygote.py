@@ -16,7 +16,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import pytest
-from conftest import REPO, proc_table
+from conftest import REPO, gone, proc_table
 
 from flexarm_ros.runs import forked
 
@@ -59,21 +59,6 @@ def _start(tmp: Path, env: dict[str, str]) -> subprocess.Popen[str]:
                             stderr=subprocess.PIPE, text=True)
 
 
-def _gone(pids: list[int], timeout_s: float) -> list[int]:
-    deadline = time.monotonic() + timeout_s
-    while (left := [p for p in pids if _alive(p)]) and time.monotonic() < deadline:
-        time.sleep(0.05)
-    return left
-
-
-def _alive(pid: int) -> bool:
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except OSError:
-        return False
-    return state != "Z"
-
-
 @pytest.mark.timeout(300)
 def test_forked_nodes_have_sessions_and_titles_and_end_with_a_killed_orchestrator(
         tmp_path: Path) -> None:
@@ -88,7 +73,7 @@ def test_forked_nodes_have_sessions_and_titles_and_end_with_a_killed_orchestrato
         zygote = table[nodes["pd_node"]][0]
         proc.send_signal(signal.SIGKILL)            # no clean-up by the orchestrator
         proc.wait(timeout=30)
-        left = _gone([*nodes.values(), zygote], 15.0)
+        left = gone([*nodes.values(), zygote], 15.0)
         assert not left, [(p, table[p][2][:5]) for p in left]
     finally:
         if proc.poll() is None:

@@ -235,8 +235,7 @@ def _run(p: Plan, request: RunRequest, domain_id: int, progress: Progress | None
                 spin_poll()
         stop_others()
         if recorder_proc in procs and procs[recorder_proc].poll() is None:
-            _drain_recorder(monitor, lambda: ex.spin_once(timeout_sec=POLL_S), check,
-                            procs[recorder_proc])
+            _drain_recorder(monitor, spin_once, procs[recorder_proc])
         raise
     finally:
         stop_others()
@@ -251,23 +250,19 @@ DRAIN_AFTER_FAILURE_S = 10.0
 it (``~/finish``, as at a run's end) before it is stopped with SIGINT [s]."""
 
 
-def _drain_recorder(monitor: Any, spin: Callable[[], None], check: Callable[[], None],
-                    recorder: Process) -> None:
+def _drain_recorder(monitor: Any, spin_once: Callable[[], None], recorder: Process
+                    ) -> None:
     """After a failure, once the other nodes are stopped: ask the recorder to finish (it
     closes once nothing has come for ``drain_s``) and wait for it to exit, for at most
-    :data:`DRAIN_AFTER_FAILURE_S` or until a Ctrl-C. A recorder that has fallen behind
-    (a loaded machine: at least 0.7 s of the plant's samples in a CI run) still holds what the
-    plant published in its readers' history, which a SIGINT would have thrown away."""
+    :data:`DRAIN_AFTER_FAILURE_S` or until a Ctrl-C (``spin_once`` raises it). A
+    recorder that has fallen behind (a loaded machine: at least 0.7 s of the plant's
+    samples in a CI run) still holds what the plant published in its readers' history,
+    which a SIGINT would have thrown away."""
     deadline = time.monotonic() + DRAIN_AFTER_FAILURE_S
-
-    def spin_checked() -> None:
-        spin()
-        check()
-
     try:
-        call_service(monitor, spin_checked, "/recorder_node/finish", DRAIN_AFTER_FAILURE_S)
+        call_service(monitor, spin_once, "/recorder_node/finish", DRAIN_AFTER_FAILURE_S)
         while recorder.poll() is None and time.monotonic() < deadline:
-            spin_checked()
+            spin_once()
     except (RunError, KeyboardInterrupt):   # no answer, or Ctrl-C: it is stopped anyway
         return
 
