@@ -328,7 +328,16 @@ def test_realtime_plant_zeroes_the_torque_when_the_pd_dies(tmp_path: Path) -> No
     k = np.round((hub.t - hub.t[0]) * rate).astype(int)
     effort = hub.get("hub/effort")           # at sample j: the torque held over (j-1, j]
     after = effort[k > m + 1]
-    assert after.size > 50, "the plant stopped before the watchdog could act"
+    # what a failure needs to be told apart: where the plant's samples stopped, and how
+    # its own log ended (a plant that stalled in Fast DDS, as in one fresh make test on
+    # 2026-12-21, published its last sample as the PD stopped and wrote no end line)
+    logs = sorted(tmp_path.glob("*/logs/plant_node.log"))
+    plant_log = logs[0].read_text().splitlines()[-3:] if logs else "no plant_node.log"
+    assert after.size > 50, (
+        f"the plant stopped before the watchdog could act: its last sample "
+        f"{hub.t[-1] - stopped_at:+.3f} s from the PD's stop, the PD's last answer "
+        f"{torque_t[-1] - stopped_at:+.3f} s; {hub.t.size} samples; plant_node.log ends "
+        f"{plant_log}")
     # A command is held for at most `watchdog_samples` periods, then the torque is 0. What
     # the plant holds after the last answered command's own period are late commands (a
     # loaded machine delivers some periods late), each used once and in their order: the

@@ -1,5 +1,5 @@
 """Ctrl-C of a running graph, as a terminal sends it (SIGINT to the whole process group):
-no [FATAL] and no traceback in any node's log or on the terminal, exit 1 saying
+no [FATAL], no traceback and no rcl error in any node's log or on the terminal, exit 1 saying
 'interrupted', and the bag recorded so far complete."""
 
 from __future__ import annotations
@@ -48,10 +48,14 @@ def test_ctrl_c_of_a_running_graph_is_clean(tmp_path: Path, layout: list[str]) -
     err = re.sub(r"[^\n]*\r", "", err)                    # the progress bar's redraws
     assert proc.returncode == 1, err
     assert "interrupted" in err and "Traceback" not in err and "[FATAL]" not in err, err
+    assert "Failed to publish log message" not in err, err
     (bag,) = [p for p in tmp_path.iterdir() if p.is_dir()]
     for log in (bag / "logs").glob("*.log"):
         text = log.read_text()
         assert "[FATAL]" not in text and "Traceback" not in text, f"{log.name}:\n{text}"
+        # a node logging its last line after the signal shut its context down: rcl
+        # printed its own error under it (flexarm_ros.ros.spin.log_at_exit)
+        assert "Failed to publish log message" not in text, f"{log.name}:\n{text}"
     hub = read_run(bag).series[c.HUB_STATE.name]          # complete up to the interrupt
     assert hub.t.size > 100
     # ... and no further: the graph stopped at the Ctrl-C, not at the end of its 60 s

@@ -129,9 +129,13 @@ class RecorderNode(Node):
             self._log_closed()
 
     def destroy_node(self) -> None:
-        """Close the bag before the node goes (SIGINT, SIGTERM, end of run)."""
-        self.close()
+        """Close the bag before the node goes (SIGINT, SIGTERM, end of run). After a
+        signal the node goes first: its rosout publisher is gone, and rcl printed an
+        error under the closing line (:func:`flexarm_ros.ros.spin.log_at_exit`)."""
+        if self.context.ok():
+            self.close()
         super().destroy_node()
+        self.close()
 
 
 def spin(node: RecorderNode) -> int:

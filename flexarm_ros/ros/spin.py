@@ -119,7 +119,8 @@ def spin_node(node: Any) -> int:
     finally:
         rejected = getattr(node, "rejections", None)
         if rejected is not None and rejected.total:
-            node.get_logger().warning(f"rejected {rejected.total} messages: {rejected.counts}")
+            log_at_exit(node, "warning",
+                        f"rejected {rejected.total} messages: {rejected.counts}")
     return 0
 
 
@@ -133,5 +134,17 @@ def spin_run(node: Any) -> int:
             spin_until(executor, lambda: node.finished, future=node.done)
             node.topics.flush()
     finally:
-        node.get_logger().info(node.write_summary())
+        log_at_exit(node, "info", node.write_summary())
     return int(node.run.summary.exit_status)
+
+
+def log_at_exit(node: Any, level: str, line: str) -> None:
+    """Log a node's last ``line`` at ``level`` ("info", "warning"). After a signal has
+    shut the context down (Ctrl-C, the orchestrator's SIGINT), the node's rosout
+    publisher is gone, and rcl printed "Failed to publish log message to rosout" under
+    the line; the node is destroyed first, which takes its logger off rosout, so the
+    line goes only to the terminal and the log file. (Destroying it again, as
+    :func:`flexarm_ros.ros.params.run_nodes` does, is harmless.)"""
+    if not node.context.ok():
+        node.destroy_node()
+    getattr(node.get_logger(), level)(line)
