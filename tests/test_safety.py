@@ -4,6 +4,7 @@ e-stop, and the hub's travel limits."""
 from __future__ import annotations
 
 import dataclasses
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -209,6 +210,13 @@ def test_a_foreign_commander_is_refused_and_the_bag_equals_a_clean_runs(tmp_path
         assert a[topic] == b[topic], topic
     log = (Path(attacked.bag) / "logs" / "plant_node.log").read_text()
     assert "not authorized" in log and "/intruder" in log
+    # the recorder's closing line counts the commands it left out, in the attacked run only
+    closing = {name: re.findall(r"closed .* with \{.*\}(?:; (\d+) unsigned commands not "
+                                r"recorded)?$", (Path(bag) / "logs" / "recorder_node.log")
+                                .read_text(), re.M)
+               for name, bag in (("clean", clean.bag), ("attacked", attacked.bag))}
+    assert closing["clean"] == [""], closing
+    assert len(closing["attacked"]) == 1 and 0 < int(closing["attacked"][0]) <= sent, closing
     # /diagnostics says so, in the attacked run only (one report at t = 1 s of each run)
     plant = {name: [r for r in read_run(Path(bag)).diagnostics if r.node == "plant_node"]
              for name, bag in (("clean", clean.bag), ("attacked", attacked.bag))}

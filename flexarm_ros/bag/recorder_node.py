@@ -76,15 +76,10 @@ class RecorderNode(Node):
                                        stamp=lambda: self.recording.sample_ns)
         self.get_logger().info(f"recording {len(c.TOPICS)} topics to {self.writer.path}")
 
-    @property
-    def finished(self) -> bool:
-        """The bag is closed (finished, or it could not be written)."""
-        return self.recording.closed
-
-    @property
-    def error(self) -> str | None:
-        """Why recording stopped early, or None."""
-        return self.recording.error
+    finished = property(lambda self: self.recording.closed,
+                        doc="The bag is closed (finished, or it could not be written).")
+    error = property(lambda self: self.recording.error,
+                     doc="Why recording stopped early, or None.")
 
     def _subscribe(self) -> None:
         self._subscribe_timer.cancel()  # subscribed once spun (the EventsExecutor misses earlier)
@@ -115,18 +110,13 @@ class RecorderNode(Node):
         if self.recording.error and not had_error:
             self.get_logger().error(self.recording.error)
         if self.recording.closed and not was_closed:
-            self._log_closed()
-
-    def _log_closed(self) -> None:
-        refused = self.recording.unauthorized
-        self.get_logger().info(f"closed {self.writer.directory} with {self.recording.counts()}"
-                               + f"; {refused} unsigned commands not recorded" * (refused > 0))
+            self.get_logger().info(self.recording.summary())
 
     def close(self) -> None:
         """Close the bag (idempotent)."""
         if not self.recording.closed:
             self.recording.close()
-            self._log_closed()
+            self.get_logger().info(self.recording.summary())
 
     def destroy_node(self) -> None:
         """Close the bag before the node goes (SIGINT, SIGTERM, end of run). After a

@@ -231,6 +231,13 @@ class Recording:
             h.errors.append(self.error)
         return h
 
+    def summary(self) -> str:
+        """The recorder's closing line: the bag, its messages per topic, and the unsigned
+        commands it refused."""
+        refused = self.unauthorized
+        return (f"closed {self.writer.directory} with {self.counts()}"
+                + f"; {refused} unsigned commands not recorded" * (refused > 0))
+
     def counts(self) -> dict[str, int]:
         """Messages per topic that the writer took (topics with any)."""
         counts = (dict(self.writer.counts) if isinstance(self.writer, BagWriterProcess)
