@@ -26,7 +26,7 @@ setup: $(STAMP)
 $(STAMP): pyproject.toml setup.py setup.cfg package.xml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --disable-pip-version-check "uv==$(UV_VERSION)"
-	$(VENV)/bin/uv pip install --quiet --python $(PY) -e ".[test,bench]"
+	$(VENV)/bin/uv pip install --quiet --compile-bytecode --python $(PY) -e ".[test,bench]"
 	install -D -m 644 resource/flexarm_ros $(PREFIX_SHARE)/ament_index/resource_index/packages/flexarm_ros
 	install -D -m 644 package.xml $(PREFIX_SHARE)/flexarm_ros/package.xml
 	ln -sfn $(CURDIR)/config $(PREFIX_SHARE)/flexarm_ros/config

@@ -3,7 +3,9 @@ thin nodes, a ROS-free core, and a CLI that starts without the heavy packages.""
 
 from __future__ import annotations
 
+import importlib.util
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -120,3 +122,35 @@ def test_a_light_command_starts_without_the_heavy_packages(argv: list[str]) -> N
     modules = set(json.loads(out.stdout.splitlines()[-1]))
     assert "flexarm_ros.commands.cli" in modules
     assert not {m.split(".")[0] for m in modules} & set(HEAVY)
+
+
+def test_what_a_run_imports_is_already_compiled_to_bytecode() -> None:
+    """Every module of the venv and of the repository that an in-process run imports has
+    up-to-date bytecode on disk, so that no process compiles it again. These machines and
+    their CI set PYTHONDONTWRITEBYTECODE, so Python never writes it itself; make's install
+    (uv's --compile-bytecode) and ``make kernels`` (compileall) must. Without them numba,
+    scipy and rclpy were compiled from source in every process: 2.5 s to an in-process
+    run's first sample against 1.0 s (benchmarks/results.md, "Whole commands")."""
+    script = ("import importlib.util, json, sys\n"
+              "import flexarm_ros.runs.orchestrator, plant_node.plant_node\n"
+              "import controllers.pd_node, controllers.ppf_node, controllers.rls_node\n"
+              "import controllers.shaper_node, flexarm_ros.bag.recorder_node\n"
+              "print(json.dumps(sorted({m.__file__ for m in list(sys.modules.values())\n"
+              "    if (getattr(m, '__file__', None) or '').endswith('.py')})))")
+    out = subprocess.run([sys.executable, "-c", script], cwd=REPO, capture_output=True,
+                         text=True, timeout=120, check=True,
+                         env={**os.environ, "PYTHONDONTWRITEBYTECODE": "1"})
+    ours = (Path(sys.prefix).resolve(), REPO.resolve())
+    files = [Path(f).resolve() for f in json.loads(out.stdout.splitlines()[-1])]
+    files = [f for f in files if any(f.is_relative_to(root) for root in ours)]
+    assert len(files) > 500, len(files)       # numpy, scipy, numba, rclpy and ours
+    missing = []
+    for f in files:
+        pyc = Path(importlib.util.cache_from_source(str(f)))
+        head = pyc.read_bytes()[:16] if pyc.exists() else b""
+        flags = int.from_bytes(head[4:8], "little") if len(head) == 16 else None
+        # a timestamp pyc names its source's mtime; a hash-based one (flags bit 0) its hash
+        if flags is None or (flags == 0 and int.from_bytes(head[8:12], "little")
+                             != int(f.stat().st_mtime) & 0xFFFFFFFF):
+            missing.append(str(f))
+    assert not missing, f"{len(missing)} of {len(files)} without bytecode, e.g. {missing[:5]}"
