@@ -21,8 +21,11 @@ setup: $(STAMP)
 # Editable install of the code, then the files `ros2 run` and ament_index look for,
 # laid out as colcon's --symlink-install would: the package marker, package.xml,
 # the config, and the executables under lib/flexarm_ros/. The install is uv's (pinned,
-# put in the venv by the venv's own pip): the same versions as pip's, in 12 s against
-# pip's 90 s on a fresh clone (2026-12-21, this 2-core machine, empty caches).
+# put in the venv by the venv's own pip): the same versions as pip's, in 24 s against
+# pip's 55 s on a fresh clone (2026-12-21, this 2-core machine, empty caches, taking
+# turns). uv writes the bytecode, as pip does: with PYTHONDONTWRITEBYTECODE (set on
+# these machines and their CI) nothing else would, and every process compiled numba,
+# scipy and rclpy again (first sample in process 2.56 s against 1.00 s, medians of 5).
 $(STAMP): pyproject.toml setup.py setup.cfg package.xml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --disable-pip-version-check "uv==$(UV_VERSION)"
