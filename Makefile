@@ -22,8 +22,8 @@ setup: $(STAMP)
 # laid out as colcon's --symlink-install would: the package marker, package.xml,
 # the config, and the executables under lib/flexarm_ros/. The install is uv's (pinned,
 # put in the venv by the venv's own pip): the same versions as pip's, in 24 s against
-# pip's 55 s on a fresh clone (2026-12-21, this 2-core machine, empty caches, taking
-# turns). uv writes the bytecode, as pip does: with PYTHONDONTWRITEBYTECODE (set on
+# pip's 55 s on a fresh clone (2026-12-21, this 2-core machine, empty caches, one run
+# each, taking turns). uv writes the bytecode, as pip does: with PYTHONDONTWRITEBYTECODE (set on
 # these machines and their CI) nothing else would, and every process compiled numba,
 # scipy and rclpy again (first sample in process 2.56 s against 1.00 s, medians of 5).
 $(STAMP): pyproject.toml setup.py setup.cfg package.xml

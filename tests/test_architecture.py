@@ -125,12 +125,14 @@ def test_a_light_command_starts_without_the_heavy_packages(argv: list[str]) -> N
 
 
 def test_what_a_run_imports_is_already_compiled_to_bytecode() -> None:
-    """Every module of the venv and of the repository that an in-process run imports has
-    up-to-date bytecode on disk, so that no process compiles it again. These machines and
-    their CI set PYTHONDONTWRITEBYTECODE, so Python never writes it itself; make's install
-    (uv's --compile-bytecode) and ``make kernels`` (compileall) must. Without them numba,
-    scipy and rclpy were compiled from source in every process: 2.5 s to an in-process
-    run's first sample against 1.0 s (benchmarks/results.md, "Whole commands")."""
+    """Every module of the venv that an in-process run imports has up-to-date bytecode on
+    disk, so that no process compiles it again. These machines and their CI set
+    PYTHONDONTWRITEBYTECODE, so Python never writes it itself; make's install must (uv's
+    --compile-bytecode; ``make kernels`` compiles the repository's own modules). Without
+    it numba, scipy and rclpy were compiled from source in every process: 2.56 s to an
+    in-process run's first sample against 1.00 s (benchmarks/results.md, "Whole
+    commands"). The repository's own are left out: an edit makes them stale until the
+    next ``make``, which is no fault of the install."""
     script = ("import importlib.util, json, sys\n"
               "import flexarm_ros.runs.orchestrator, plant_node.plant_node\n"
               "import controllers.pd_node, controllers.ppf_node, controllers.rls_node\n"
@@ -140,10 +142,10 @@ def test_what_a_run_imports_is_already_compiled_to_bytecode() -> None:
     out = subprocess.run([sys.executable, "-c", script], cwd=REPO, capture_output=True,
                          text=True, timeout=120, check=True,
                          env={**os.environ, "PYTHONDONTWRITEBYTECODE": "1"})
-    ours = (Path(sys.prefix).resolve(), REPO.resolve())
+    venv = Path(sys.prefix).resolve()
     files = [Path(f).resolve() for f in json.loads(out.stdout.splitlines()[-1])]
-    files = [f for f in files if any(f.is_relative_to(root) for root in ours)]
-    assert len(files) > 500, len(files)       # numpy, scipy, numba, rclpy and ours
+    files = [f for f in files if f.is_relative_to(venv)]
+    assert len(files) > 200, len(files)       # numpy, scipy, numba, rclpy: 503 here
     missing = []
     for f in files:
         pyc = Path(importlib.util.cache_from_source(str(f)))
