@@ -23,13 +23,16 @@ setup: $(STAMP)
 # the config, and the executables under lib/flexarm_ros/. The install is uv's (pinned,
 # put in the venv by the venv's own pip): the same versions as pip's, in 24 s against
 # pip's 55 s on a fresh clone (2026-12-21, this 2-core machine, empty caches, one run
-# each, taking turns). uv writes the bytecode, as pip does: with PYTHONDONTWRITEBYTECODE (set on
-# these machines and their CI) nothing else would, and every process compiled numba,
-# scipy and rclpy again (first sample in process 2.56 s against 1.00 s, medians of 5).
+# each, taking turns). uv writes the bytecode, as pip does: with PYTHONDONTWRITEBYTECODE
+# (set on these machines and their CI) nothing else would, and every process compiled
+# numba, scipy and rclpy again (first sample in process 2.56 s against 1.00 s, medians
+# of 5). Where uv cannot reach the index (it reads no pip configuration), pip installs.
 $(STAMP): pyproject.toml setup.py setup.cfg package.xml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --disable-pip-version-check "uv==$(UV_VERSION)"
-	$(VENV)/bin/uv pip install --quiet --compile-bytecode --python $(PY) -e ".[test,bench]"
+	$(VENV)/bin/uv pip install --quiet --compile-bytecode --python $(PY) -e ".[test,bench]" \
+	  || { echo "make: uv could not install (above); installing with pip instead" >&2; \
+	       $(PY) -m pip install --quiet --disable-pip-version-check -e ".[test,bench]"; }
 	install -D -m 644 resource/flexarm_ros $(PREFIX_SHARE)/ament_index/resource_index/packages/flexarm_ros
 	install -D -m 644 package.xml $(PREFIX_SHARE)/flexarm_ros/package.xml
 	ln -sfn $(CURDIR)/config $(PREFIX_SHARE)/flexarm_ros/config
