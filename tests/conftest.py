@@ -99,6 +99,16 @@ def gone(pids: list[int], timeout_s: float) -> list[int]:
     return left
 
 
+def log_tails(bag: str | Path, lines: int = 12) -> str:
+    """The last lines of each node's log of a run (its bag's logs/ folder), for a failing
+    assertion's message."""
+    out = []
+    for log in sorted((Path(bag) / "logs").glob("*.log")):
+        tail = log.read_text(errors="replace").splitlines()[-lines:]
+        out.append(f"--- {log.name}\n" + "\n".join(tail))
+    return "\n".join(out)
+
+
 def proc_table() -> dict[int, tuple[int, int, list[str]]]:
     """Every process: pid -> (parent pid, session id, command line split on NUL and
     spaces; a forked node's title is its command line with spaces)."""

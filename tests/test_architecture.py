@@ -133,7 +133,7 @@ def test_what_a_run_imports_is_already_compiled_to_bytecode() -> None:
     in-process run's first sample against 1.00 s (benchmarks/results.md, "Whole
     commands"). The repository's own are left out: an edit makes them stale until the
     next ``make``, which is no fault of the install."""
-    script = ("import importlib.util, json, sys\n"
+    script = ("import json, sys\n"
               "import flexarm_ros.runs.orchestrator, plant_node.plant_node\n"
               "import controllers.pd_node, controllers.ppf_node, controllers.rls_node\n"
               "import controllers.shaper_node, flexarm_ros.bag.recorder_node\n"

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 import pytest
 import yaml
-from conftest import REPO
+from conftest import REPO, log_tails
 
 from flexarm_ros.bag.reader import read_run
 from flexarm_ros.runs.domains import allocate_domain
@@ -131,7 +131,7 @@ def test_identify_a_foreign_driver_and_damp_it_with_the_identified_ppf(tmp_path:
     print(f"residual over the last 5 s: PD {pd * 1e3:.2f} mV, PPF {appf * 1e3:.2f} mV; "
           f"flag {flag}, estimates {runs['pd_appf']['estimates_hz']}, lateness "
           f"{runs['pd_appf']['command_lateness_ms']}, steps {runs['pd_appf']['steps']}")
-    logs = _log_tails(runs["pd_appf"]["bag"])      # what the nodes said, if it fails
+    logs = log_tails(runs["pd_appf"]["bag"])      # what the nodes said, if it fails
     # the run began once each node heard the driver: the estimator's first answer is
     # to one of the bag's first samples (it matched 0.5 s late once, and flagged nothing)
     series = read_run(Path(runs["pd_appf"]["bag"])).series
@@ -142,15 +142,6 @@ def test_identify_a_foreign_driver_and_damp_it_with_the_identified_ppf(tmp_path:
     assert flag is not None and 0.0 < flag <= 15.0, logs    # counted from the slew's start
     np.testing.assert_allclose(runs["pd_appf"]["estimates_hz"], FREQS, rtol=1e-2,
                                err_msg=logs)
-
-
-def _log_tails(bag: str, lines: int = 12) -> str:
-    """The last lines of each node's log of a run (its bag's logs/ folder)."""
-    out = []
-    for log in sorted((Path(bag) / "logs").glob("*.log")):
-        tail = log.read_text(errors="replace").splitlines()[-lines:]
-        out.append(f"--- {log.name}\n" + "\n".join(tail))
-    return "\n".join(out)
 
 
 @pytest.mark.timeout(120)

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import gone, proc_table
+from conftest import gone, log_tails, proc_table
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosbags.highlevel import AnyReader
@@ -329,15 +329,13 @@ def test_realtime_plant_zeroes_the_torque_when_the_pd_dies(tmp_path: Path) -> No
     effort = hub.get("hub/effort")           # at sample j: the torque held over (j-1, j]
     after = effort[k > m + 1]
     # what a failure needs to be told apart: where the plant's samples stopped, and how
-    # its own log ended (a plant that stalled in Fast DDS, as in one fresh make test on
-    # 2026-12-21, published its last sample as the PD stopped and wrote no end line)
-    logs = sorted(tmp_path.glob("*/logs/plant_node.log"))
-    plant_log = logs[0].read_text().splitlines()[-3:] if logs else "no plant_node.log"
+    # the nodes' logs ended (a plant that stalled in Fast DDS, as in one fresh make test
+    # on 2026-12-21, published its last sample as the PD stopped and wrote no end line)
     assert after.size > 50, (
         f"the plant stopped before the watchdog could act: its last sample "
         f"{hub.t[-1] - stopped_at:+.3f} s from the PD's stop, the PD's last answer "
-        f"{torque_t[-1] - stopped_at:+.3f} s; {hub.t.size} samples; plant_node.log ends "
-        f"{plant_log}")
+        f"{torque_t[-1] - stopped_at:+.3f} s; {hub.t.size} samples; the logs end\n"
+        f"{log_tails(result['bag'], 3)}")
     # A command is held for at most `watchdog_samples` periods, then the torque is 0. What
     # the plant holds after the last answered command's own period are late commands (a
     # loaded machine delivers some periods late), each used once and in their order: the
