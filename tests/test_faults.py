@@ -315,6 +315,7 @@ def test_realtime_plant_zeroes_the_torque_when_the_pd_dies(tmp_path: Path) -> No
     # death ends the run
     stopped_at = time.time()    # the PD's commands answer samples stamped before this
     os.kill(pd, signal.SIGSTOP)
+    stop_landed = time.time()   # ... or before this, at the latest: the stop lands after
     time.sleep(0.5)
     os.kill(pd, signal.SIGKILL)
     out, _ = proc.communicate(timeout=120)
@@ -360,10 +361,13 @@ def test_realtime_plant_zeroes_the_torque_when_the_pd_dies(tmp_path: Path) -> No
     # sample after the last recorded answer, the next of a falling sequence). So only a
     # tail of `late` may be missing from the bag, and no longer than the answers the PD
     # could still have sent: one per sample stamped after the last recorded answer and
-    # before the stop (realtime stamps are the plant's system clock).
+    # before the stop took hold, which is by the time os.kill returned (realtime stamps
+    # are the plant's system clock). In a make test on 2026-12-22 the PD answered the
+    # sample after its last recorded answer, stamped after `stopped_at`: 0.113 N m held
+    # for 2 samples, the next of a falling sequence, with none stamped before it.
     unrecorded = next(j for j in range(len(late) + 1)
                       if recorded_in_order(late[:len(late) - j]))
-    in_flight = int(np.count_nonzero((hub.t > torque_t[-1]) & (hub.t < stopped_at)))
+    in_flight = int(np.count_nonzero((hub.t > torque_t[-1]) & (hub.t < stop_landed)))
     assert unrecorded <= in_flight, (
         f"held torques that no command sent: {late[len(late) - unrecorded:]}, "
         f"{in_flight} answers unrecorded at most")
