@@ -42,21 +42,6 @@ def paper_modes(paper_model_config: ModelConfig) -> Modes:
     return build_modes(paper_model_config)
 
 
-LONGEST_FIRST = ("test_paper_claims.py", "test_estimation.py", "test_external_driver.py",
-                 "test_faults.py", "test_sweep.py", "test_graph.py",
-                 "test_concurrency_and_drivers.py", "test_late_start.py", "test_safety.py",
-                 "test_identify.py")
-"""The files that take longest (measured with --durations), run first: under
-pytest-xdist (make test, --dist loadfile) a file stays on one worker, so a long file
-taken last would leave the other worker idle at the end."""
-
-
-def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
-    """Order the files :data:`LONGEST_FIRST`, the rest as collected (a stable sort)."""
-    rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
-    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
-
-
 MARK = "FLEXARM_TEST_SESSION"
 """Set in this pytest process's environment: every process a test starts inherits it
 (node processes get a copy of the environment), so what outlives the session is found."""
