@@ -313,9 +313,9 @@ def test_realtime_plant_zeroes_the_torque_when_the_pd_dies(tmp_path: Path) -> No
     # a pd that hangs, then dies: the run goes on while it hangs (its process is still
     # there), so the bag shows what the plant did without commands however soon the
     # death ends the run
-    stopped_at = time.time()    # the PD's commands answer samples stamped before this
+    stopped_at = time.time()    # just before the stop (the failure messages' reference)
     os.kill(pd, signal.SIGSTOP)
-    stop_landed = time.time()   # ... or before this, at the latest: the stop lands after
+    stop_landed = time.time()   # the stop has held: no sample stamped later gets an answer
     time.sleep(0.5)
     os.kill(pd, signal.SIGKILL)
     out, _ = proc.communicate(timeout=120)
