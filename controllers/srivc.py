@@ -405,6 +405,13 @@ class SrivcEstimator:
         warm = self.theta is not None and 1.0 - self._error >= WARM_START_FIT
         start = self.theta if warm else self._bootstrap(count)
         refined = None if start is None else self._refine(start, series, count)
+        if refined is None and warm:
+            # A model of the record's quiet start and the slew's first samples can
+            # explain them (fit 0.993 at 14.4 / 66.3 Hz, 10 samples into a slew) and yet
+            # be no start for the whole record: every refinement from it was unstable,
+            # the estimator kept it and never flagged. The regression starts again.
+            start = self._bootstrap(count)
+            refined = None if start is None else self._refine(start, series, count)
         if refined is None:
             return False                 # keep the last stable estimate, and no flag
         theta, sums = refined

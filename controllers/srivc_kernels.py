@@ -22,18 +22,23 @@ Array = NDArray[np.float64]
 @kernel
 def zoh_states(ad: Array, bd: Array, u: Array, count: int, states: Array) -> None:
     """``states[k] = x_k = ad x_{k-1} + bd u_k`` for k < count: ``u_k`` is held over
-    ``[t_{k-1}, t_k)`` (the torque that ends at sample k); at rest before sample 0."""
+    ``[t_{k-1}, t_k)`` (the torque that ends at sample k), from rest at ``t_{-1}``, so
+    ``x_0 = bd u_0``.
+
+    A record starts at rest: ``u_0`` is the first torque after a quiet sample, and on a
+    slew that begins with the record it is the slew's first. Dropping it (rest at
+    ``t_0``) once moved a driver's 13.5 Hz mode to 13.67 Hz with a standard deviation
+    of 0.08 %, and the flag rose on it (``tests/test_estimation.py``)."""
     n = ad.shape[0]
     x = np.zeros(n)
     nxt = np.zeros(n)
     for k in range(count):
-        if k > 0:
-            for i in range(n):
-                acc = bd[i] * u[k]
-                for j in range(n):
-                    acc += ad[i, j] * x[j]
-                nxt[i] = acc
-            x[:] = nxt
+        for i in range(n):
+            acc = bd[i] * u[k]
+            for j in range(n):
+                acc += ad[i, j] * x[j]
+            nxt[i] = acc
+        x[:] = nxt
         states[k] = x
 
 

@@ -171,6 +171,37 @@ def test_srivc_started_at_rest_before_a_slew_flags_on_it_whatever_its_start(
     assert not waited, f"no flag (start [s], estimates [Hz]): {waited}"
 
 
+@pytest.mark.timeout(300)
+def test_srivc_flags_right_whatever_the_phase_of_its_record_restarts(tmp_path) -> None:
+    """config/rig.yaml at 200 Hz (the external-driver test's rate), the slew at 6 s, the
+    estimator started at each of 201 consecutive samples (every phase of the record's
+    restarts in the rest before the slew: one per ``2 rest_s`` and a sample), and at
+    sample 238. Each run must flag, with both modes within 1 %.
+
+    Before the fixes of this test's commit, of the starts at samples 0-401: 2 flagged
+    10.657 Hz for 10.434 (2.1 % off; samples 197 and 398), because the record restarted
+    on the last quiet sample, so its first torque was the slew's first, which
+    zoh_states dropped (at rest at its first sample, not before it); and the start at
+    238 never flagged: it kept a model of the rest and the slew's first 10 samples
+    (fit >= WARM_START_FIT) while every refinement from it was unstable."""
+    config = tmp_path / "phase.yaml"
+    config.write_text(f"base: {REPO / 'config' / 'rig.yaml'}\n"
+                      "reference: {start_s: 6.0}\nplant: {rate_hz: 200.0}\n")
+    cfg = load_scenario("pd_appf").config(config)
+    truth = modes_of(cfg.model).frequencies_hz[:2]
+    cycle = 2 * round(cfg.rls.rest_s * 200.0) + 1
+    assert cycle == 201
+    wrong, waited = [], []
+    for start in [*range(cycle), 238]:
+        h = run_closed_loop(cfg, 16.0, True, estimator_start_s=start / 200.0)
+        if h.flag_time_s is None:
+            waited.append(start)
+        elif np.max(np.abs(h.final_estimates_hz / truth - 1.0)) > 1e-2:
+            wrong.append((start, h.final_estimates_hz.round(4).tolist()))
+    assert not wrong, f"wrong flags (start sample, estimates [Hz]; truth {truth}): {wrong}"
+    assert not waited, f"no flag for the starts at samples {waited}"
+
+
 def test_the_one_exponential_hold_equals_the_quadrature() -> None:
     a, b = companion(4, 2.0)
     w = 2 * math.pi * 4
@@ -190,8 +221,9 @@ def _simulate(u: np.ndarray, b: np.ndarray, a: np.ndarray, omega_r: float, dt: f
     num = np.r_[np.zeros(a.size + 1 - b.size), b] * omega_r ** np.arange(0, a.size + 1)
     den = np.r_[1.0, a] * omega_r ** np.arange(0, a.size + 1)
     dnum, dden, _ = signal.cont2discrete((num, den), dt, method="zoh")
-    # the torque sample u_k is held over the interval that ends at sample k
-    return signal.lfilter(np.ravel(dnum), dden, np.r_[u[1:], 0.0])
+    # the torque sample u_k is held over the interval that ends at sample k, from rest
+    # before u_0: y_k = C x_k with x_k = Ad x_{k-1} + Bd u_k (dnum's leading 0 dropped)
+    return signal.lfilter(np.ravel(dnum)[1:], dden, u)
 
 
 @pytest.mark.filterwarnings("ignore:Badly conditioned filter coefficients")
@@ -217,6 +249,28 @@ def test_validation_refuses_a_mode_the_data_do_not_contain() -> None:
     check = validate(slow, y + ringing, b, a, omega_r, dt, modes=2)
     assert check.fit > 0.99, check
     assert check.determined < 2.0, check
+
+
+@pytest.mark.filterwarnings("ignore:Badly conditioned filter coefficients")
+def test_validation_solves_for_the_torques_a_gap_lost() -> None:
+    """40 torques of a rich record lost (NaN, as RlsEstimator records a gap): the
+    validation fits them, so the true model explains the record as well as without the
+    gap, and its modes stay determined. Before zoh_states applied a record's first
+    torque, the response to one held sample it fitted them with was zero: fit 0.9959,
+    determined 1.02, and the paper's estimator refused every candidate after a gap."""
+    omega_r, dt = 2 * math.pi * 4, 1e-3
+    a = np.real(np.poly([-0.01 + 0.43j, -0.01 - 0.43j, -0.05 + 2.6j, -0.05 - 2.6j]))[1:]
+    b = np.array([-0.2, 0.0, 1.0])
+    t = np.arange(6000) * dt
+    rich = np.sign(np.sin(2 * math.pi * 1.5 * t) + np.sin(2 * math.pi * 9.0 * t))
+    y = _simulate(rich, b, a, omega_r, dt)
+    y = y + np.random.default_rng(0).normal(0.0, 1e-3 * y.std(), y.size)
+    whole = validate(rich, y, b, a, omega_r, dt, modes=2)
+    lost = rich.copy()
+    lost[2000:2040] = np.nan
+    gap = validate(lost, y, b, a, omega_r, dt, modes=2)
+    assert gap.fit > 0.99999 and gap.fit == pytest.approx(whole.fit, abs=1e-6), (gap, whole)
+    assert gap.determined > 100.0, gap
 
 
 def test_with_frequency_moves_one_mode_and_keeps_its_damping() -> None:
