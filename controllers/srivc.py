@@ -25,9 +25,12 @@ of the samples:
 
 Every ``check_s`` the record is solved again (the node and the ROS-free loop at the same
 samples); between checks the estimates hold. The record starts at the estimator's first
-sample, from rest; a record that starts with the plant moving cannot be filtered from
-rest, gives no stable estimate and so no flag, and is started again once the plant has
-been quiet for ``rest_s``.
+sample, taken to be at rest. Only a record that began at rest may flag: one whose first
+sample is quiet, or one started again after ``rest_s`` of quiet. A record that starts
+with the plant moving (a late start, or a lost sample, which restarts the filters) is
+started again once the plant has been quiet for ``rest_s``: filtered from rest, it can
+give a stable model that fits well and is wrong (1-13 % off, started 4-18 samples into
+a slew on config/rig.yaml).
 """
 
 from __future__ import annotations
@@ -107,12 +110,14 @@ SCALARS = np.dtype([("k", np.int64), ("start", np.int64), ("quiet", np.int64),
                     ("moving", np.int64), ("stuck", np.int64), ("frozen", np.bool_),
                     ("rate", np.float64), ("has_estimate", np.bool_),
                     ("converged", np.bool_), ("due", np.bool_), ("test_due", np.bool_),
-                    ("phase", np.int64), ("window_count", np.int64), ("held", np.int64)])
+                    ("phase", np.int64), ("window_count", np.int64), ("held", np.int64),
+                    ("rested", np.bool_)])
 """The estimator's per-sample state: samples seen, the sample the record started at,
 quiet samples in a row, samples moving, samples stuck, whether the record is frozen, the
 last hub rate [rad/s], whether a stable estimate exists, the flag, a solve due, a slew
-test due, the monitor's phase and samples in it (:mod:`controllers.monitor`), and samples
-in a row with a small torque."""
+test due, the monitor's phase and samples in it (:mod:`controllers.monitor`), samples
+in a row with a small torque, and whether the record began with the plant at rest
+(:func:`srivc_sample`)."""
 
 
 @kernel
@@ -153,9 +158,14 @@ def srivc_sample(fm: object, fs: object, rec: Record, c: SampleConstants,
         append_sample(fm, fs, rec, scratch, u, shape, v, y)
     quiet = abs(y) <= c.rest_level and abs(u) <= c.rest_level
     sc.quiet = sc.quiet + 1 if quiet else 0
-    if (not sc.has_estimate and sc.quiet >= c.rest_samples
+    if sc.k == 1:
+        # The first record began at rest only if its first sample is quiet. Started
+        # 4-18 samples into a slew (a late start, a lost sample), the model, simulated
+        # from rest, missed the motion before it, and flagged 1-13 % off.
+        sc.rested = quiet
+    if ((not sc.has_estimate or not sc.rested) and sc.quiet >= c.rest_samples
             and sc.k - sc.start > 2 * c.rest_samples):
-        restart(fs, rec, sc)
+        restart(fs, rec, sc, True)
     sc.due = sc.k % c.check_every == 0
     return sc.due
 
@@ -175,8 +185,9 @@ def append_sample(fm: object, fs: object, rec: Record, scratch: Array, u: float,
 
 
 @kernel
-def restart(fs: object, rec: Record, sc: object) -> None:
-    """Empty the record and start its filters again, at rest, from the next sample."""
+def restart(fs: object, rec: Record, sc: object, rested: bool) -> None:
+    """Empty the record and start its filters again, from the next sample: at rest after
+    ``rest_s`` of quiet (``rested``; only such a record may flag), or after a gap."""
     rec.count[0] = 0
     fs.xu[:] = 0.0
     fs.xy[:] = 0.0
@@ -188,6 +199,7 @@ def restart(fs: object, rec: Record, sc: object) -> None:
     sc.frozen = False
     sc.has_estimate = False
     sc.phase = 0
+    sc.rested = rested
 
 
 class Check(NamedTuple):
@@ -335,7 +347,7 @@ class SrivcEstimator:
         sample (the slew monitor's input).
         """
         if skipped > 0 and not self.converged:
-            restart(self.filters.state, self.record, self._sc)
+            restart(self.filters.state, self.record, self._sc, False)
         due = srivc_sample(self.filters.matrices, self.filters.state, self.record,
                            self.constants, self.scalars, self._scratch, self.window,
                            float(torque_prev), float(voltage), float(hub_rate),
@@ -367,7 +379,7 @@ class SrivcEstimator:
         if j <= self.s.monitor_threshold:
             return False
         self.readaptations.append((when, j))
-        restart(self.filters.state, self.record, sc)
+        restart(self.filters.state, self.record, sc, True)
         sc.converged = False
         self._converged_at = None
         w = self.window
@@ -509,7 +521,10 @@ class SrivcEstimator:
                                  sigma / freqs[:modes], fit))
 
     def _flag(self) -> bool:
-        """The flag's tests over the last ``hold_s`` of checks (module docstring)."""
+        """The flag's tests over the last ``hold_s`` of checks (module docstring), on a
+        record that began at rest."""
+        if not self._sc.rested:
+            return False
         recent = [c for c in self.checks
                   if c.k >= self.k - self.hold_checks * self.check_every]
         if len(recent) < self.hold_checks + 1:

@@ -251,6 +251,43 @@ def test_validation_refuses_a_mode_the_data_do_not_contain() -> None:
     assert check.determined < 2.0, check
 
 
+@pytest.mark.timeout(300)
+def test_a_srivc_record_begun_in_a_slew_never_flags_wrong() -> None:
+    """config/rig.yaml (1 kHz), the PD slew at 0 s: the estimator started at each of its
+    first 20 samples, and, on the run without it, one sample lost at each of samples
+    1-20 (the filters restart after it). A record that began with the plant moving must
+    not flag a frequency more than 1 % off; a start at rest flags right.
+
+    Before the rule that only a record begun at rest may flag, starts at samples 10 and
+    18 flagged 10.876 and 11.746 Hz for 10.434 (4.2 and 12.6 % off), and a sample lost
+    at 5-8 or 17 flagged 1.6-12.5 % off (4-8 flagged 1.2-3.4 % off before zoh_states
+    applied a record's first torque)."""
+    from controllers.srivc import SrivcEstimator
+
+    cfg = load_scenario("pd_appf").config(REPO / "config" / "rig.yaml")
+    truth = modes_of(cfg.model).frequencies_hz[:2]
+    dt = 1.0 / cfg.plant.rate_hz
+    wrong = []
+    for start in range(20):
+        h = run_closed_loop(cfg, 12.0, True, estimator_start_s=start * dt)
+        if start == 0:
+            assert h.flag_time_s is not None           # from rest: the flag comes
+        if h.flag_time_s is not None and np.max(np.abs(h.final_estimates_hz / truth - 1)) > 1e-2:
+            wrong.append(("started at", start, h.final_estimates_hz.round(4).tolist()))
+    run = run_closed_loop(cfg, 12.0, False)
+    for lost in range(1, 21):
+        est = SrivcEstimator(cfg.rls, dt)
+        for k in range(run.applied_torque.size):
+            if k != lost:
+                est.update(run.applied_torque[k], run.sensor_voltage[k], int(k == lost + 1),
+                           hub_rate=run.hub_rate[k])
+            if est.converged:
+                break
+        if est.converged and np.max(np.abs(est.frequencies_hz / truth - 1)) > 1e-2:
+            wrong.append(("lost", lost, est.frequencies_hz.round(4).tolist()))
+    assert not wrong, f"wrong flags (truth {truth.round(4).tolist()} Hz): {wrong}"
+
+
 @pytest.mark.filterwarnings("ignore:Badly conditioned filter coefficients")
 def test_validation_solves_for_the_torques_a_gap_lost() -> None:
     """40 torques of a rich record lost (NaN, as RlsEstimator records a gap): the
