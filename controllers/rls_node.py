@@ -6,7 +6,11 @@ order (:mod:`controllers.pairing`) and publishes the estimates every sample. A l
 sample restarts the regressor filters (:class:`~controllers.pairing.SampleGaps`). When
 the flag's tests pass, the estimates freeze and the latched ``converged`` flag turns
 true; with ``readapt`` it can turn false again (then the actuator command is read too).
-With ``wait_start`` (a run against a driver) it takes no sample until ``~/start``.
+
+With ``wait_start`` (a run against a driver already running) it takes no sample and
+publishes nothing until ``~/start``: the orchestrator starts it after the recorder and
+before the reference, so that its record begins in the bag, at rest, and a fresh
+estimator fed the bag from the first estimate on gives the same estimates.
 """
 
 from __future__ import annotations
@@ -51,8 +55,9 @@ class RlsNode(ControllerNode):
         self._torque_limit = self.config.plant.torque_limit_nm
         self._sensor_limit = self.config.plant.sensor_limit_v
         self._actuator_limit = self.config.plant.actuator_limit_v
-        self._pairs, self._gaps = InOrderPairs(), SampleGaps(self.rate)
-        self._lost_seen = self._missed = self._missed_logged = self._paused = 0
+        self._pairs = InOrderPairs()
+        self._gaps = SampleGaps(self.rate)
+        self._lost_seen = self._missed = self._missed_logged = 0
         self._actuator = HeldCommands(self.rate)
         self._pub = self.advertise(c.ESTIMATES)
         self._flag = self.advertise(c.CONVERGED)
@@ -64,6 +69,7 @@ class RlsNode(ControllerNode):
         self.listen(c.ACTUATOR_COMMAND, "actuator", self._read_actuator, self._actuator.add)
         self.watch_estop()
         self.serve_start()
+        self._paused = 0
         self.get_logger().info(
             f"{self.params.method} estimator of G21 with {self.params.modes} modes, time scale "
             f"{self.params.time_scale_hz:g} Hz, P0 = {self.params.p0:g}")
@@ -112,9 +118,9 @@ class RlsNode(ControllerNode):
 
     def _update(self, ns: int, torque: float, rate: float, voltage: float) -> None:
         if self.origin(ns) is None:                 # waiting for ~/start: no sample yet
+            self._lost_seen = self._pairs.lost      # nor a loss before it
             return
-        if self._first_ns is None:                  # the first: no loss before it counts
-            self._first_ns, self._lost_seen = ns, self._pairs.lost
+        self._first_ns = ns if self._first_ns is None else self._first_ns
         n = self.params.modes
         if ns - self._first_ns < self._start_ns:    # not started yet: no estimate
             self.send(self._pub, encode_joint_state(ns, self.names, (0.0,) * (n + 1),
