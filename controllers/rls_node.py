@@ -6,11 +6,6 @@ order (:mod:`controllers.pairing`) and publishes the estimates every sample. A l
 sample restarts the regressor filters (:class:`~controllers.pairing.SampleGaps`). When
 the flag's tests pass, the estimates freeze and the latched ``converged`` flag turns
 true; with ``readapt`` it can turn false again (then the actuator command is read too).
-
-With ``wait_start`` (a run against a driver already running) it takes no sample and
-publishes nothing until ``~/start``: the orchestrator starts it after the recorder and
-before the reference, so that its record begins in the bag, at rest, and a fresh
-estimator fed the bag from the first estimate on gives the same estimates.
 """
 
 from __future__ import annotations
@@ -68,7 +63,6 @@ class RlsNode(ControllerNode):
                     lambda ns, v: self._feed(self._pairs.add(1, ns, v)))
         self.listen(c.ACTUATOR_COMMAND, "actuator", self._read_actuator, self._actuator.add)
         self.watch_estop()
-        self.serve_start()
         self._paused = 0
         self.get_logger().info(
             f"{self.params.method} estimator of G21 with {self.params.modes} modes, time scale "
@@ -117,9 +111,6 @@ class RlsNode(ControllerNode):
             self._update(ns, torque, rate, voltage)
 
     def _update(self, ns: int, torque: float, rate: float, voltage: float) -> None:
-        if self.origin(ns) is None:                 # waiting for ~/start: no sample yet
-            self._lost_seen = self._pairs.lost      # nor a loss before it
-            return
         self._first_ns = ns if self._first_ns is None else self._first_ns
         n = self.params.modes
         if ns - self._first_ns < self._start_ns:    # not started yet: no estimate

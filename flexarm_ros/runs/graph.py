@@ -137,15 +137,11 @@ SIGNED = ("plant_node", "pd_node", "ppf_node", "excitation_node", "recorder_node
 recorder check (:mod:`flexarm_ros.ros.authority`)."""
 CHECKING = ("plant_node", "recorder_node")
 """The nodes that check the commanders' signatures (``allowed_commanders``)."""
-STARTED = ("recorder_node", "rls_node", "shaper_node", "excitation_node")
-"""The nodes with a ``~/start`` service: the recording, the estimator's record and the
-time origin (the reference, the chirp) of a run against a driver that is already
-running, in the order they are started: the recorder first, so that its bag begins
-before the chirp does (:func:`flexarm_ros.runs.support.start_external`), and the
-estimator before the reference, so that its record begins in the bag, at rest. It had
-taken the driver's samples from its own start, 398 of them (2 s) before the bag's first
-once, and a fresh estimator fed that bag flagged 13.4898 Hz where the node had flagged
-13.6724 Hz."""
+STARTED = ("recorder_node", "shaper_node", "excitation_node")
+"""The nodes with a ``~/start`` service: the recording and the time origin (the
+reference, the chirp) of a run against a driver that is already running, in the order
+they are started: the recorder first, so that its bag begins before the chirp does
+(:func:`flexarm_ros.runs.support.start_external`)."""
 
 
 def expected_subscribers(name: str, names: list[str]) -> str:
