@@ -260,8 +260,8 @@ def test_a_srivc_record_begun_in_a_slew_never_flags_wrong() -> None:
 
     Before the rule that only a record begun at rest may flag, starts at samples 10 and
     18 flagged 10.876 and 11.746 Hz for 10.434 (4.2 and 12.6 % off), and a sample lost
-    at 5-8 or 17 flagged 1.6-12.5 % off (4-8 flagged 1.2-3.4 % off before zoh_states
-    applied a record's first torque)."""
+    at 5-8 or 17 flagged 1.6-12.5 % off; before zoh_states applied a record's first
+    torque, starts at samples 4-8 flagged 1.2-3.4 % off."""
     from controllers.srivc import SrivcEstimator
 
     cfg = load_scenario("pd_appf").config(REPO / "config" / "rig.yaml")
