@@ -158,11 +158,8 @@ def srivc_sample(fm: object, fs: object, rec: Record, c: SampleConstants,
         append_sample(fm, fs, rec, scratch, u, shape, v, y)
     quiet = abs(y) <= c.rest_level and abs(u) <= c.rest_level
     sc.quiet = sc.quiet + 1 if quiet else 0
-    if sc.k == 1:
-        # The first record began at rest only if its first sample is quiet. Started
-        # 4-18 samples into a slew (a late start, a lost sample), the model, simulated
-        # from rest, missed the motion before it, and flagged 1-13 % off.
-        sc.rested = quiet
+    if sc.k == 1:               # the first record began at rest if its first sample is
+        sc.rested = quiet       # quiet (module docstring)
     if ((not sc.has_estimate or not sc.rested) and sc.quiet >= c.rest_samples
             and sc.k - sc.start > 2 * c.rest_samples):
         restart(fs, rec, sc, True)
@@ -415,13 +412,13 @@ class SrivcEstimator:
         # 0.011, against 1.71 / 10.43 Hz on config/rig.yaml); once the slew came, every
         # refinement from it was unstable, and the estimator kept it and never flagged.
         warm = self.theta is not None and 1.0 - self._error >= WARM_START_FIT
-        start = self.theta if warm else self._bootstrap(count)
-        refined = None if start is None else self._refine(start, series, count)
-        if refined is None and warm:
-            # A model of the record's quiet start and the slew's first samples can
-            # explain them (fit 0.993 at 14.4 / 66.3 Hz, 10 samples into a slew) and yet
-            # be no start for the whole record: every refinement from it was unstable,
-            # the estimator kept it and never flagged. The regression starts again.
+        refined = self._refine(self.theta, series, count) if warm else None
+        if refined is None:
+            # From the regression: cold, or after an unstable warm start. A model of the
+            # record's quiet start and the slew's first samples can explain them (fit
+            # 0.993 at 14.4 / 66.3 Hz, 10 samples into a slew) and yet be no start for
+            # the whole record: every refinement from it was unstable, and the estimator
+            # kept it and never flagged.
             start = self._bootstrap(count)
             refined = None if start is None else self._refine(start, series, count)
         if refined is None:
