@@ -20,12 +20,16 @@ from statistics import median
 
 REPO = Path(__file__).resolve().parents[1]
 LAYOUTS = (("in process", ["--in-process"], {}),
+           ("in process, every message through Fast DDS", ["--in-process"],
+            {"FLEXARM_HANDOFF": "dds"}),
            ("grouped (2 processes)", ["--grouped"], {}),
            ("six processes", [], {}),
            ("grouped, nodes by exec", ["--grouped"], {"FLEXARM_ZYGOTE": "0"}),
            ("six processes, nodes by exec", [], {"FLEXARM_ZYGOTE": "0"}))
 """Name, options, environment. The processes are forked from the zygote unless
-FLEXARM_ZYGOTE=0 (each node started with exec, as before it), timed side by side."""
+FLEXARM_ZYGOTE=0 (each node started with exec, as before it), and the nodes of one
+process hand each other their messages unless FLEXARM_HANDOFF=dds (all through Fast DDS,
+as before :mod:`flexarm_ros.ros.handoff`); each pair timed side by side."""
 
 
 def _timed(args: list[str], env: dict[str, str] | None = None) -> tuple[float, dict]:

@@ -50,6 +50,7 @@ def _run(p: Plan, request: RunRequest, domain_id: int, progress: Progress | None
     from rclpy.node import Node
     from rclpy.parameter import Parameter
 
+    from flexarm_ros.ros.handoff import Handoff, wanted
     from flexarm_ros.ros.spin import Waker, make_executor
 
     ctx = Context()
@@ -89,6 +90,9 @@ def _run(p: Plan, request: RunRequest, domain_id: int, progress: Progress | None
         if request.realtime:             # the plant's samples go out from its start
             wait_hearing(monitor, spin_once, p.nodes)
         plant = made["plant_node"]
+        handoff = Handoff(ex)           # messages between the nodes, past Fast DDS
+        if wanted():
+            handoff.take_over(made.values())
         waker = Waker(monitor, 0.1, plant.done)
         start = time.monotonic()
         plant.start()
@@ -96,6 +100,7 @@ def _run(p: Plan, request: RunRequest, domain_id: int, progress: Progress | None
             if not rclpy.ok(context=ctx):
                 raise RunError("interrupted")
             waker.spin(ex, 0.1)
+            handoff.check()
             check()
             if request.realtime:
                 check_behind(time.monotonic() - start, p.duration_s)
@@ -107,6 +112,7 @@ def _run(p: Plan, request: RunRequest, domain_id: int, progress: Progress | None
         deadline = time.monotonic() + 30.0
         while not recorder.finished and time.monotonic() < deadline:
             spin_once()
+            handoff.check()
         if plant.run.summary.exit_status != 0:
             raise RunError(f"plant_node: {plant.run.summary.error}")
         if recorder.error:

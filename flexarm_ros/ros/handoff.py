@@ -1,0 +1,125 @@
+"""Hand serialised messages from node to node inside one process, past Fast DDS.
+
+rclcpp has intra-process communication; rclpy has none, so in one process every
+message went through Fast DDS's writer, its shared history and the executor's take,
+even between two nodes that share a context: 191 us of a lockstep sample's 504 us in
+process (``benchmarks/results.md``, "The messaging's floor").
+
+:class:`Handoff` takes over the publishers of nodes spun together once the graph has
+matched (the in-process layout, :mod:`flexarm_ros.runs.in_process`). A message whose
+readers all live in this process goes straight to their callbacks, through a queue
+that a task of the executor drains on its thread (rclpy's EventsExecutor takes no
+guard condition; a callback that publishes never calls the next one from inside
+itself). A message with any reader elsewhere (a driver, ``--live``, another process)
+is published to Fast DDS as before, to everybody, so no reader gets it twice and none
+misses it. Only what Fast DDS would deliver the same way is handed over: ``bytes``
+to raw one-argument subscriptions of a compatible QoS, never a latched topic (a late
+joiner needs its history). A sample handed over is not in its writer's transient-local
+history, so a reader that matches mid-run gets the samples from then on.
+
+In process it halves a lockstep run: `flexarm run pd_appf --duration 30 --in-process`
+took 7.67 / 9.04 s against 16.53 / 18.63 s through Fast DDS, taking turns, with bags
+equal message for message on every data topic (``benchmarks/results.md``). In the
+grouped layout's container, where the commands go to the plant's process anyway, it
+saved nothing measurable and is not used.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections import deque
+from collections.abc import Callable, Iterable
+from typing import Any
+
+BUDGET_S = 0.002
+"""The longest one drain runs before it lets the executor's other events in [s]."""
+
+
+def wanted() -> bool:
+    """Whether runs hand messages over: yes unless ``FLEXARM_HANDOFF=dds`` (every message
+    through Fast DDS, as before; ``benchmarks/commands.py`` times both)."""
+    return os.environ.get("FLEXARM_HANDOFF", "local") != "dds"
+
+
+class Handoff:
+    """The in-process hand-off of ``nodes``' messages, drained by tasks of ``executor``
+    (the one spinning them)."""
+
+    def __init__(self, executor: Any, budget_s: float = BUDGET_S) -> None:
+        self._queue: deque[tuple[Callable[[bytes], None], bytes]] = deque()
+        self._budget = budget_s
+        self._task = lambda: executor.create_task(self._drain)
+        self._waiting = False
+        self.error: BaseException | None = None
+        """What a reader raised (:meth:`check`)."""
+        self.published = 0
+        """Messages of taken-over publishers that went to Fast DDS (a reader elsewhere, or
+        a message object)."""
+
+    def take_over(self, nodes: Iterable[Any]) -> list[str]:
+        """Hand over what ``nodes`` publish to ``nodes``' readers; return the topics taken."""
+        from rclpy.qos import DurabilityPolicy, QoSCompatibility, qos_check_compatible
+        from rclpy.subscription import Subscription
+
+        nodes = list(nodes)
+        readers: dict[str, list[Any]] = {}
+        for node in nodes:
+            for sub in node.subscriptions:
+                readers.setdefault(sub.topic_name, []).append(sub)
+        taken = []
+        for node in nodes:
+            for pub in node.publishers:
+                subs = readers.get(pub.topic_name, [])
+                qos = pub.qos_profile
+                latched = qos.depth == 1 and qos.durability == DurabilityPolicy.TRANSIENT_LOCAL
+                if not subs or latched:
+                    continue
+                if not all(s.raw and s._callback_type == Subscription.CallbackType.MessageOnly
+                           for s in subs):
+                    continue
+                local = [s.callback for s in subs if qos_check_compatible(
+                    pub.qos_profile, s.qos_profile)[0] != QoSCompatibility.ERROR]
+                if local:
+                    pub.publish = self._publisher(pub, local)
+                    taken.append(pub.topic_name)
+        return sorted(set(taken))
+
+    def _publisher(self, pub: Any, readers: list[Callable[[bytes], None]]
+                   ) -> Callable[[Any], None]:
+        dds_publish, count = type(pub).publish.__get__(pub), pub.get_subscription_count
+        local = len(readers)
+        queue = self._queue
+
+        def publish(msg: Any) -> None:
+            if type(msg) is not bytes or count() != local:   # a reader elsewhere
+                self.published += 1
+                dds_publish(msg)
+                return
+            for reader in readers:
+                queue.append((reader, msg))
+            if not self._waiting:
+                self._waiting = True
+                self._task()
+        return publish
+
+    def check(self) -> None:
+        """Raise what a reader raised while handed a message (the run stops on it)."""
+        if self.error is not None:
+            raise self.error
+
+    def _drain(self) -> None:
+        queue, end = self._queue, time.monotonic() + self._budget
+        try:
+            while queue:
+                reader, msg = queue.popleft()
+                reader(msg)
+                if time.monotonic() > end:
+                    break
+        except BaseException as exc:    # a task that raises crashes rclpy 7.1.6's
+            self.error = exc            # EventsExecutor (a segfault): kept for check()
+            return
+        if queue:
+            self._task()                # the rest after the events now waiting
+        else:
+            self._waiting = False
