@@ -6,6 +6,8 @@ order and once; a reader in another participant gets every message through Fast 
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 import rclpy
 from rclpy.context import Context
@@ -18,6 +20,7 @@ from std_msgs.msg import Bool
 from flexarm_ros.ros import contract as c
 from flexarm_ros.ros.cdr import encode_bool, encode_joint_state
 from flexarm_ros.ros.handoff import Handoff
+from flexarm_ros.runs.domains import allocate_domain
 
 TOPIC = c.HUB_STATE.name
 LOCKSTEP_READER = c.qos_profile(c.SENSOR, durable=True, keep_all=True)
@@ -37,7 +40,15 @@ def _pair(ctx: Context) -> tuple[Node, Node, object, list[bytes]]:
 
 
 @pytest.mark.timeout(60)
-def test_a_reader_in_this_process_gets_the_published_bytes_themselves_in_order() -> None:
+def test_a_reader_in_this_process_gets_the_published_bytes_themselves_in_order(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    from rclpy.duration import Duration
+    from rclpy.publisher import Publisher
+
+    asked: list[object] = []
+    dds_wait = Publisher.wait_for_all_acked
+    monkeypatch.setattr(Publisher, "wait_for_all_acked",
+                        lambda self, *a: asked.append(a) or dds_wait(self, *a))
     with ros_context() as (ctx, _):
         writer, reader, pub, got = _pair(ctx)
         ex = executor_for(ctx, writer, reader)
@@ -52,11 +63,15 @@ def test_a_reader_in_this_process_gets_the_published_bytes_themselves_in_order()
         # the very objects published: Fast DDS would have delivered copies
         assert all(g is s for g, s in zip(got, sent, strict=True))
         assert handoff.published == 0
+        # the lockstep pacer's wait: nothing went to Fast DDS, so it does not ask it
+        assert pub.wait_for_all_acked(Duration(seconds=1)) and asked == []
         ex.shutdown()
 
 
 @pytest.mark.timeout(90)
 def test_a_reader_elsewhere_gets_every_message_and_the_local_reader_none_twice() -> None:
+    from rclpy.duration import Duration
+
     with ros_context() as (ctx, domain_id):
         writer, reader, pub, got = _pair(ctx)
         ex = executor_for(ctx, writer, reader)
@@ -84,6 +99,7 @@ def test_a_reader_elsewhere_gets_every_message_and_the_local_reader_none_twice()
             assert spin_for(ex2, lambda: len(seen) == 50, 10)
             assert seen == middle
             assert handoff.published == 50
+            assert pub.wait_for_all_acked(Duration(seconds=5))   # asks Fast DDS: acked
             ex2.shutdown()
             outside.destroy_node()
         finally:
@@ -146,3 +162,34 @@ def test_a_reader_that_raises_is_raised_by_check_and_the_process_goes_on() -> No
         with pytest.raises(ValueError, match="cannot take"):
             handoff.check()
         ex.shutdown()
+
+
+@pytest.mark.timeout(120)
+def test_an_in_process_run_leaves_no_reader_on_its_domain(tmp_path: Path) -> None:
+    """Its executor held the run's context, so the nodes' readers outlived the run in a
+    process that goes on (`flexarm suite`, a user's orchestrator): matched, never taking.
+    A later run on that domain found them, its samples went to Fast DDS, and their
+    writers' waits for acknowledgements ran out (a 30 s scenario of `flexarm suite
+    paper --in-process` took 528 s)."""
+    from flexarm_ros.model.paths import default_config
+    from flexarm_ros.runs.orchestrator import RunRequest, run
+    from flexarm_ros.runs.scenarios import load_scenario
+
+    with allocate_domain() as lease:
+        result = run(RunRequest(load_scenario("pd_appf"), default_config(), tmp_path,
+                                duration_s=0.5, in_process=True,
+                                domain_id=lease.domain_id))
+        assert result.status == 0, result.reason
+        ctx = Context()
+        rclpy.init(context=ctx, domain_id=lease.domain_id)
+        try:
+            probe = Node("probe", context=ctx)
+            ex = executor_for(ctx, probe)
+            spin_for(ex, lambda: False, 2.0)        # discovery: 250 ms announcements
+            left = {t: probe.get_subscriptions_info_by_topic(t)
+                    for t in (TOPIC, c.PZT_SENSOR_TOPIC.name, c.REFERENCE.name)}
+            ex.shutdown()
+        finally:
+            ctx.try_shutdown()
+    assert all(not infos for infos in left.values()), {
+        t: [i.node_name for i in infos] for t, infos in left.items()}

@@ -81,19 +81,25 @@ class Handoff:
                 local = [s.callback for s in subs if qos_check_compatible(
                     pub.qos_profile, s.qos_profile)[0] != QoSCompatibility.ERROR]
                 if local:
-                    pub.publish = self._publisher(pub, local)
+                    self._publisher(pub, local)
                     taken.append(pub.topic_name)
         return sorted(set(taken))
 
-    def _publisher(self, pub: Any, readers: list[Callable[[bytes], None]]
-                   ) -> Callable[[Any], None]:
-        dds_publish, count = type(pub).publish.__get__(pub), pub.get_subscription_count
-        local = len(readers)
-        queue = self._queue
+    def _publisher(self, pub: Any, readers: list[Callable[[bytes], None]]) -> None:
+        """Take ``pub`` over: its ``publish`` hands bytes to ``readers`` while they are all
+        its readers, and its ``wait_for_all_acked`` (what
+        :class:`~flexarm_ros.ros.pacing.AckPacer` calls) asks Fast DDS only if something
+        went there since the last wait: a reader here takes what it is handed in order,
+        on this thread, so nothing of that waits for an acknowledgement."""
+        cls = type(pub)
+        dds_publish, dds_wait = cls.publish.__get__(pub), cls.wait_for_all_acked.__get__(pub)
+        count, local, queue = pub.get_subscription_count, len(readers), self._queue
+        unpaced = [0]                   # sent to Fast DDS since the last wait
 
         def publish(msg: Any) -> None:
             if type(msg) is not bytes or count() != local:   # a reader elsewhere
                 self.published += 1
+                unpaced[0] += 1
                 dds_publish(msg)
                 return
             for reader in readers:
@@ -101,7 +107,14 @@ class Handoff:
             if not self._waiting:
                 self._waiting = True
                 self._task()
-        return publish
+
+        def wait_for_all_acked(*args: Any, **kwargs: Any) -> bool:
+            if not unpaced[0]:
+                return True
+            unpaced[0] = 0
+            return bool(dds_wait(*args, **kwargs))
+
+        pub.publish, pub.wait_for_all_acked = publish, wait_for_all_acked
 
     def check(self) -> None:
         """Raise what a reader raised while handed a message (the run stops on it)."""

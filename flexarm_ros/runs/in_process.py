@@ -57,6 +57,7 @@ def _run(p: Plan, request: RunRequest, domain_id: int, progress: Progress | None
     use_profile()       # the graph's discovery and heartbeat settings (graph_dds.xml)
     rclpy.init(context=ctx, domain_id=domain_id)
     made: dict[str, Any] = {}
+    ex = None
     try:
         from rclpy.logging import LoggingSeverity, get_logger
 
@@ -119,6 +120,8 @@ def _run(p: Plan, request: RunRequest, domain_id: int, progress: Progress | None
             raise RunError(f"recorder_node: {recorder.error}")
         return plant.run.summary, wall, None
     finally:
+        if ex is not None:   # else it kept the context, its participant and the nodes'
+            ex.shutdown()    # readers alive: matched, never taking, to a later run there
         for node in reversed(list(made.values())):
             node.destroy_node()
         ctx.try_shutdown()

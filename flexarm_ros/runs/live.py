@@ -95,6 +95,7 @@ class LiveView:
     def __exit__(self, *exc: object) -> None:
         self._stop.set()
         self._thread.join(timeout=5)
+        self._executor.shutdown()      # else the context and its readers outlive the run
         self._node.destroy_node()
         self._ctx.try_shutdown()
         self.server.stop()

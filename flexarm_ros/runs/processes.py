@@ -241,6 +241,7 @@ def _run(p: Plan, request: RunRequest, domain_id: int, progress: Progress | None
         stop_others()
         _stop(procs, [recorder_proc] if recorder_proc in procs else [])
         launcher.close()
+        ex.shutdown()           # it holds the context: its readers would outlive the run
         monitor.destroy_node()
         ctx.try_shutdown()
 
