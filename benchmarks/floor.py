@@ -13,6 +13,7 @@ the pattern they share (who writes and who reads each topic, and the messages' s
 
 from __future__ import annotations
 
+import os
 from statistics import median
 
 from flexarm_ros.ros import contract as c
@@ -72,20 +73,31 @@ def floor(repeats: int = 5, duration: float = 15.0) -> list[str]:
                                f"{rt_floor.LOCKSTEP_LIMIT_S:g} s")
         return float(us)
 
-    layouts = {"one process": (rt_floor.ONE, {"in_process": True}),
+    layouts = {"one process": (rt_floor.ONE, {"in_process": True}, "local"),
+               "one process, every message through Fast DDS": (
+                   rt_floor.ONE, {"in_process": True}, "dds"),
                "two processes (grouped)": (rt_floor.GROUPED,
-                                           {"in_process": False, "grouped": True}),
-               "six processes": (rt_floor.SIX, {"in_process": False, "grouped": False})}
+                                           {"in_process": False, "grouped": True}, "local"),
+               "six processes": (rt_floor.SIX, {"in_process": False, "grouped": False},
+                                 "local")}
     got: dict[str, tuple[list[float], list[float]]] = {k: ([], []) for k in layouts}
-    for _ in range(repeats):
-        for label, (layout, how) in layouts.items():
-            got[label][0].append(bare(layout))
-            got[label][1].append(1e3 / graph._run(duration, **how).realtime_factor)
+    before = os.environ.get("FLEXARM_HANDOFF")
+    try:
+        for _ in range(repeats):
+            for label, (layout, how, handoff) in layouts.items():
+                os.environ["FLEXARM_HANDOFF"] = handoff     # flexarm_ros.ros.handoff
+                got[label][0].append(bare(layout))
+                got[label][1].append(1e3 / graph._run(duration, **how).realtime_factor)
+    finally:
+        os.environ.pop("FLEXARM_HANDOFF", None)
+        if before is not None:
+            os.environ["FLEXARM_HANDOFF"] = before
     rows = []
     for label, (bare_us, graph_us) in got.items():
         b, g = median(bare_us), median(graph_us)
+        goal = GOALS[label.split(",")[0]]
         rows.append(f"| {label} | bare | {b:.0f} | {min(bare_us):.0f}-{max(bare_us):.0f} | "
-                    f"{1e3 / b:.2f} | {b / g * 100:.0f} % | {1e3 / GOALS[label]:.0f} |")
+                    f"{1e3 / b:.2f} | {b / g * 100:.0f} % | {1e3 / goal:.0f} |")
         rows.append(f"| {label} | the graph | {g:.0f} | {min(graph_us):.0f}-"
                     f"{max(graph_us):.0f} | {1e3 / g:.2f} | 100 % | |")
     return ["## The messaging's floor (lockstep, 1 kHz)", "",
@@ -101,4 +113,6 @@ def floor(repeats: int = 5, duration: float = 15.0) -> list[str]:
             "nodes' Python: decoding, the model and the controllers, signing and checking "
             "the commands, the recorder. The last column is the time a sample may take in "
             "all for the layout's goal (in process 5x, grouped 3x, six processes 2x), "
-            "before start-up is counted.", ""]
+            "before start-up is counted. In one process the nodes hand each other their "
+            "messages past Fast DDS (`flexarm_ros.ros.handoff`), as an in-process run does; "
+            "the row through Fast DDS is `FLEXARM_HANDOFF=dds` on both sides.", ""]

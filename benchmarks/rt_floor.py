@@ -15,8 +15,10 @@ and Fast DDS give that message pattern at that rate, whatever the nodes compute.
 With ``RATE`` 0 the same processes run in lockstep instead (also all six in one process,
 :data:`ONE`), for :func:`floor.floor`: the lockstep QoS (reliable, transient-local,
 readers keeping all), the normal scheduler, and the plant sending the next sample as soon
-as both commands answering the last have come. Its time per sample is the floor of a
-lockstep run in that layout.
+as both commands answering the last have come. In one process the nodes hand each other
+their messages (:mod:`flexarm_ros.ros.handoff`, as an in-process run does) unless
+``FLEXARM_HANDOFF=dds``. Its time per sample is the floor of a lockstep run in that
+layout.
 
 ``python benchmarks/rt_floor.py NODES DOMAIN RATE DURATION PRESENT`` is one process of
 it (``NODES`` and every node of the run, ``PRESENT``, comma-separated); :func:`rt_floor`
@@ -68,6 +70,8 @@ def _process(names: list[str], domain_id: int, rate: float, duration: float,
     from rclpy.node import Node
 
     from flexarm_ros.ros.dds_profile import use_profile
+    from flexarm_ros.ros.handoff import Handoff
+    from flexarm_ros.ros.handoff import wanted as handing_over
     from flexarm_ros.ros.realtime import SchedulingParams, apply_scheduling
     from flexarm_ros.ros.spin import make_executor, spin_until
 
@@ -158,10 +162,13 @@ def _process(names: list[str], domain_id: int, rate: float, duration: float,
                 return
             send_sample()
 
+        handoff = Handoff(executor)      # all six here: what an in-process run hands over
+        if lockstep and set(nodes) == present and handing_over():
+            handoff.take_over(nodes.values())
         start = time.perf_counter_ns()
         if lockstep:
             send_sample()
-            spin_until(executor, lambda: s["done"], LOCKSTEP_LIMIT_S, ctx)
+            spin_until(executor, lambda: handoff.check() or s["done"], LOCKSTEP_LIMIT_S, ctx)
         else:
             nodes["plant_node"].create_timer(1.0 / rate, tick)
             print(f"{names}: {', '.join(apply_scheduling(wanted))}", file=sys.stderr)
