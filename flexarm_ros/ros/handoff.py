@@ -18,10 +18,10 @@ joiner needs its history). A sample handed over is not in its writer's transient
 history, so a reader that matches mid-run gets the samples from then on.
 
 In process it halves a lockstep run: `flexarm run pd_appf --duration 30 --in-process`
-took 7.67 / 9.04 s against 16.53 / 18.63 s through Fast DDS, taking turns, with bags
-equal message for message on every data topic (``benchmarks/results.md``). In the
-grouped layout's container, where the commands go to the plant's process anyway, it
-saved nothing measurable and is not used.
+took 7.93 s against 16.01 s through Fast DDS (``FLEXARM_HANDOFF=dds``), median of 5
+taking turns (``benchmarks/results.md``, "Whole commands"), and the two bags held the
+same bytes on every data topic. In the grouped layout's container, where the commands
+go to the plant's process anyway, it saved nothing measurable and is not used.
 """
 
 from __future__ import annotations
