@@ -20,8 +20,11 @@ history, so a reader that matches mid-run gets the samples from then on.
 In process it halves a lockstep run: `flexarm run pd_appf --duration 30 --in-process`
 took 7.93 s against 16.01 s through Fast DDS (``FLEXARM_HANDOFF=dds``), median of 5
 taking turns (``benchmarks/results.md``, "Whole commands"), and the two bags held the
-same bytes on every data topic. In the grouped layout's container, where the commands
-go to the plant's process anyway, it saved nothing measurable and is not used.
+same bytes on every data topic. The grouped layout's container does not use it: there
+the commands go to the plant's process anyway, lockstep runs gained nothing measurable,
+and realtime runs at 1 kHz missed more deadlines with it (20 s, SCHED_FIFO 80, taking
+turns: 1.70 / 2.08 / 0.37 % against 0.71 / 0.98 / 0.28 %; the round trip's p50 555 /
+571 / 480 us against 475 / 492 / 419 us).
 """
 
 from __future__ import annotations
