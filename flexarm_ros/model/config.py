@@ -24,12 +24,17 @@ from flexarm_ros.model.schema import ConfigError, build, spec, spec_default
 T = TypeVar("T")
 
 
-class _Loader(yaml.SafeLoader):
+class _Loader(getattr(yaml, "CSafeLoader", yaml.SafeLoader)):  # type: ignore[misc]
     """Safe YAML loader that reads ``70e9`` and ``1.9e-10`` as floats (YAML 1.2).
 
     PyYAML follows YAML 1.1, where an exponent needs a sign and a dot
     (``70.0e+9``), and ``70e9`` would otherwise load as a string. A key given twice
     in one mapping is refused (YAML says keys are unique; PyYAML lets the last win).
+
+    It parses with libyaml (``CSafeLoader``, in PyYAML's wheels) where there is one:
+    config/paper.yaml in 1.0 ms against 11.3 ms with the pure-Python parser, the same
+    mapping; an in-process ``pd_appf`` run reads a configuration 8 times before its
+    first sample (87 ms of it with the pure-Python parser).
     """
 
     def construct_mapping(self, node: yaml.MappingNode, deep: bool = False
