@@ -116,6 +116,65 @@ def test_a_reader_elsewhere_gets_every_message_and_the_local_reader_none_twice()
         ex.shutdown()
 
 
+@pytest.mark.timeout(90)
+def test_a_chain_counts_its_readers_once_a_drain_and_misses_none_that_joins() -> None:
+    """A reader that publishes what it is handed (a lockstep sample's chain): its
+    publisher counts its readers once a drain, not once a message, and a reader elsewhere
+    that matches between two drains gets every message of the later one, none twice."""
+    with ros_context() as (ctx, domain_id):
+        writer, reader, pub, got = _pair(ctx)
+        relay = Node("relay", context=ctx)
+        second = relay.create_publisher(JointState, c.PZT_SENSOR_TOPIC.name,
+                                        c.qos_profile(c.SENSOR))
+        relay.create_subscription(JointState, TOPIC, lambda d: second.publish(d),
+                                  LOCKSTEP_READER, raw=True)   # the publish taken over
+        chain: list[bytes] = []
+        reader.create_subscription(JointState, c.PZT_SENSOR_TOPIC.name, chain.append,
+                                   LOCKSTEP_READER, raw=True)
+        ex = executor_for(ctx, writer, reader, relay)
+        assert spin_for(ex, lambda: pub.get_subscription_count() == 2
+                        and second.get_subscription_count() == 1, 10)
+        counted = [0]
+        count = second.get_subscription_count
+
+        def counting() -> int:
+            counted[0] += 1
+            return count()
+        second.get_subscription_count = counting
+        handoff = Handoff(ex)
+        assert handoff.take_over([writer, reader, relay]) == sorted(
+            [TOPIC, c.PZT_SENSOR_TOPIC.name])
+        sent = _samples(0, 50)
+        for data in sent:
+            pub.publish(data)
+        assert spin_for(ex, lambda: len(chain) == 50, 10)
+        assert chain == sent and handoff.published == 0
+        assert 1 <= counted[0] < len(sent)       # 50 messages, handed on in a drain or few
+
+        other = Context()
+        rclpy.init(context=other, domain_id=domain_id)
+        try:
+            outside = Node("outside", context=other)
+            seen: list[bytes] = []
+            outside.create_subscription(JointState, c.PZT_SENSOR_TOPIC.name, seen.append,
+                                        c.qos_profile(c.SENSOR, durable=False), raw=True)
+            ex2 = executor_for(other, outside)
+            assert spin_for(ex, lambda: count() == 2, 20)
+            later = _samples(50, 50)
+            for data in later:
+                pub.publish(data)
+            assert spin_for(ex, lambda: len(chain) == 100, 10)
+            assert spin_for(ex2, lambda: len(seen) == 50, 10)
+            spin_for(ex, lambda: False, 0.3)   # anything sent twice would come now
+            assert seen == later and chain == sent + later and got == sent + later
+            assert handoff.published == 50
+            ex2.shutdown()
+            outside.destroy_node()
+        finally:
+            other.try_shutdown()
+        ex.shutdown()
+
+
 @pytest.mark.timeout(60)
 def test_what_fast_dds_would_deliver_otherwise_is_left_to_it() -> None:
     with ros_context() as (ctx, _):

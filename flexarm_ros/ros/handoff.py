@@ -12,10 +12,14 @@ that a task of the executor drains on its thread (rclpy's EventsExecutor takes n
 guard condition; a callback that publishes never calls the next one from inside
 itself). A message with any reader elsewhere (a driver, ``--live``, another process)
 is published to Fast DDS as before, to everybody, so no reader gets it twice and none
-misses it. Only what Fast DDS would deliver the same way is handed over: ``bytes``
-to raw one-argument subscriptions of a compatible QoS, never a latched topic (a late
-joiner needs its history). A sample handed over is not in its writer's transient-local
-history, so a reader that matches mid-run gets the samples from then on.
+misses it. A publisher counts its readers (``get_subscription_count``, 2.5 us) on each
+message published outside a drain, and once a drain for those published inside one (a
+chain): a reader elsewhere that matches during a drain gets the messages from the next
+drain on, as if it had matched at most :data:`BUDGET_S` later. Only what Fast DDS
+would deliver the same way is handed over: ``bytes`` to raw one-argument subscriptions
+of a compatible QoS, never a latched topic (a late joiner needs its history). A sample
+handed over is not in its writer's transient-local history, so a reader that matches
+mid-run gets the samples from then on.
 
 In process it halves a lockstep run: `flexarm run pd_appf --duration 30 --in-process`
 took 7.93 s against 16.01 s through Fast DDS (``FLEXARM_HANDOFF=dds``), median of 5
@@ -35,8 +39,14 @@ from collections import deque
 from collections.abc import Callable, Iterable
 from typing import Any
 
-BUDGET_S = 0.002
-"""The longest one drain runs before it lets the executor's other events in [s]."""
+BUDGET_S = 0.010
+"""The longest one drain runs before it lets the executor's other events in [s].
+
+In lockstep a drain never runs dry (each reader's answer is the next message), so this
+sets how often the executor's own events (timers: diagnostics, the recorder's flush, the
+orchestrator's 0.1 s checks) get in, and what each of them may wait. A drain task's round
+trip through the EventsExecutor costs 26-34 us here; at 2 ms a 5 s ``pd_appf`` run made
+1391 of them, at 10 ms 257. A realtime sample's chain ends well within either."""
 
 
 def wanted() -> bool:
@@ -54,6 +64,8 @@ class Handoff:
         self._budget = budget_s
         self._task = lambda: executor.create_task(self._drain)
         self._waiting = False
+        self._drains = 0                # drains begun: a reader count holds for one
+        self._draining = False
         self.error: BaseException | None = None
         """What a reader raised (:meth:`check`)."""
         self.published = 0
@@ -98,9 +110,19 @@ class Handoff:
         dds_publish, dds_wait = cls.publish.__get__(pub), cls.wait_for_all_acked.__get__(pub)
         count, local, queue = pub.get_subscription_count, len(readers), self._queue
         unpaced = [0]                   # sent to Fast DDS since the last wait
+        asked = [-1, True]              # the drain that last counted readers, and: elsewhere
+
+        def elsewhere() -> bool:
+            """A reader elsewhere: counted once a drain (a drain's chain publishes many
+            times within :data:`BUDGET_S`), and on every publish outside one."""
+            if not self._draining:
+                return bool(count() != local)
+            if asked[0] != self._drains:
+                asked[0], asked[1] = self._drains, count() != local
+            return bool(asked[1])
 
         def publish(msg: Any) -> None:
-            if type(msg) is not bytes or count() != local:   # a reader elsewhere
+            if type(msg) is not bytes or elsewhere():
                 self.published += 1
                 unpaced[0] += 1
                 dds_publish(msg)
@@ -126,6 +148,8 @@ class Handoff:
 
     def _drain(self) -> None:
         queue, end = self._queue, time.monotonic() + self._budget
+        self._drains += 1
+        self._draining = True
         try:
             while queue:
                 reader, msg = queue.popleft()
@@ -135,6 +159,8 @@ class Handoff:
         except BaseException as exc:    # a task that raises crashes rclpy 7.1.6's
             self.error = exc            # EventsExecutor (a segfault): kept for check()
             return
+        finally:
+            self._draining = False
         if queue:
             self._task()                # the rest after the events now waiting
         else:
