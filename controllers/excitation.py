@@ -41,6 +41,8 @@ def chirp_v(p: ExcitationParams, t: float) -> float:
         return 0.0
     from scipy.signal import chirp  # here: every controller node imports this module
 
+    import flexarm_ros.model.scipy_start  # noqa: F401  before scipy: see it
+
     value = float(chirp(tau, p.f0_hz, p.duration_s, p.f1_hz, method="logarithmic",
                         phi=-90.0))         # a sine: starts at 0 V
     return p.amplitude_v * value if math.isfinite(value) else 0.0

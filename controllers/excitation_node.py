@@ -7,6 +7,9 @@ PPF. ``flexarm run identify`` starts it; ``flexarm identify BAG`` fits the modes
 
 from __future__ import annotations
 
+import flexarm_ros.model.scipy_start  # noqa: F401  before scipy: see it
+
+# isort: split
 from typing import Any
 
 import scipy.signal  # noqa: F401  the chirp's: loaded here, not inside the first sample's callback

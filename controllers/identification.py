@@ -29,6 +29,9 @@ for its correlation (``1 + 2 sum rho_k`` over the lags where it stays positive).
 
 from __future__ import annotations
 
+import flexarm_ros.model.scipy_start  # noqa: F401  before scipy: see it
+
+# isort: split
 import math
 from dataclasses import dataclass, field
 

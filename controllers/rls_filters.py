@@ -17,6 +17,9 @@ to ``s^m`` and the filtered sensor voltage up to ``s^{n-1}``, and ``z`` is
 
 from __future__ import annotations
 
+import flexarm_ros.model.scipy_start  # noqa: F401  before scipy: see it
+
+# isort: split
 import math
 from typing import NamedTuple
 

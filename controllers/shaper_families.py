@@ -173,6 +173,8 @@ def _ei(name: str, humps: int, freq_hz: float, zeta: float, vtol: float) -> Shap
 
     from scipy import optimize  # here, not at import: the CLI starts without scipy
 
+    import flexarm_ros.model.scipy_start  # noqa: F401  before scipy: see it
+
     # Continuation in zeta from the undamped closed form keeps Newton on the right branch.
     x = np.concatenate([undamped.amplitudes, undamped.times[1:], zeros, free_peaks])
     for z in np.linspace(0.0, zeta, max(2, math.ceil(zeta / 0.01) + 1))[1:]:
@@ -210,6 +212,8 @@ def specified_insensitivity(freq_hz: float, zeta: float = 0.0, vtol: float = 0.0
     frequencies of the band), the duration found by bisection.
     """
     from scipy import optimize  # here, not at import: the CLI starts without scipy
+
+    import flexarm_ros.model.scipy_start  # noqa: F401  before scipy: see it
 
     w = 2.0 * math.pi * freq_hz
     period = 2.0 * math.pi / (w * math.sqrt(1 - zeta**2))

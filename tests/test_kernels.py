@@ -218,3 +218,41 @@ def test_numba_skips_its_coverage_hook_unless_coverage_runs(before: str,
                          capture_output=True, text=True, timeout=120, cwd=REPO)
     assert res.returncode == 0, res.stderr[-2000:]
     assert " ".join(res.stdout.split()[-2:]) == expected
+
+
+_SCIPY_START = """
+import sys
+{before}
+import numpy
+from flexarm_ros.model.modal import modes_of
+from flexarm_ros.model.paths import default_config
+from flexarm_ros.model.config import load_model_config
+from flexarm_ros.model.plant_kernels import quantize
+
+modes = modes_of(load_model_config(default_config()))  # scipy.linalg.eigh ran
+assert quantize(0.26, 0.1, 8) == 0.30000000000000004      # a kernel: numba's BLAS check
+loaded = [m for m in ("numpy.f2py", "numpy.testing") if m in sys.modules]
+import scipy._lib.array_api_compat.numpy as namespace
+handed = namespace.testing is numpy.testing and namespace.f2py is numpy.f2py
+kept = {{"testing", "f2py"}} <= set(numpy.__all__) & set(dir(numpy))
+print(",".join(loaded) or "-", handed, kept, repr(float(modes.frequencies_hz[0])))
+"""
+
+
+@pytest.mark.parametrize("before, loaded", [("", "-"),
+                                            ("import numpy.testing", "numpy.testing")],
+                         ids=["a run's process", "numpy.testing imported first"])
+def test_scipy_starts_without_numpy_f2py_and_testing(before: str, loaded: str) -> None:
+    """scipy's copy of numpy's namespace imported numpy.f2py and numpy.testing (130 ms of
+    a process's imports here); the model's modes and a compiled kernel need neither,
+    scipy's namespace still hands both out on first use, numpy's own listing is whole
+    again, and the modes are the same."""
+    out = []
+    for code in (_SCIPY_START.format(before=before),
+                 _SCIPY_START.format(before="import numpy.f2py, numpy.testing")):
+        res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                             timeout=120, cwd=REPO)
+        assert res.returncode == 0, res.stderr[-2000:]
+        out.append(res.stdout.split())
+    assert out[0][:3] == [loaded, "True", "True"]
+    assert out[1][0] == "numpy.f2py,numpy.testing" and out[1][3] == out[0][3]

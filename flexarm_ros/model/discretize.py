@@ -7,6 +7,9 @@ input that is held (ZOH) or ramped (FOH) between samples.
 
 from __future__ import annotations
 
+import flexarm_ros.model.scipy_start  # noqa: F401  before scipy: see it
+
+# isort: split
 import numpy as np
 import scipy.linalg
 from numpy.typing import NDArray

@@ -8,6 +8,9 @@ equations decouple: ``x'' + Z x' + Omega x = S^T F`` with
 
 from __future__ import annotations
 
+import flexarm_ros.model.scipy_start  # noqa: F401  before scipy: see it
+
+# isort: split
 import functools
 from dataclasses import dataclass
 
