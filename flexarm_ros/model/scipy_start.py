@@ -34,6 +34,9 @@ def _start() -> None:
         return
     import numpy
 
+    if "__dir__" not in vars(numpy) or not hasattr(numpy, "__all__"):
+        return                  # another numpy: nothing to leave out the same way
+
     left_out = tuple(n for n in UNUSED if f"numpy.{n}" not in sys.modules)
     every, listing = numpy.__all__, numpy.__dir__
     numpy.__all__ = [n for n in every if n not in left_out]

@@ -46,7 +46,8 @@ In lockstep a drain never runs dry (each reader's answer is the next message), s
 sets how often the executor's own events (timers: diagnostics, the recorder's flush, the
 orchestrator's 0.1 s checks) get in, and what each of them may wait. A drain task's round
 trip through the EventsExecutor costs 26-34 us here; at 2 ms a 5 s ``pd_appf`` run made
-1391 of them, at 10 ms 257. A realtime sample's chain ends well within either."""
+1391 of them, at 10 ms 257. A realtime sample's chain ends within it: a 5 s realtime
+in-process ``pd_appf`` run ran out of it once."""
 
 
 def wanted() -> bool:
