@@ -39,15 +39,16 @@ from collections import deque
 from collections.abc import Callable, Iterable
 from typing import Any
 
-BUDGET_S = 0.010
+BUDGET_S = 0.002
 """The longest one drain runs before it lets the executor's other events in [s].
 
 In lockstep a drain never runs dry (each reader's answer is the next message), so this
-sets how often the executor's own events (timers: diagnostics, the recorder's flush, the
-orchestrator's 0.1 s checks) get in, and what each of them may wait. A drain task's round
-trip through the EventsExecutor costs 26-34 us here; at 2 ms a 5 s ``pd_appf`` run made
-1391 of them, at 10 ms 257. A realtime sample's chain ends within it: a 5 s realtime
-in-process ``pd_appf`` run ran out of it once."""
+sets how long what still comes through Fast DDS waits: the latched ``converged`` flag,
+which the recorder logs at the latest sample time it has seen when the flag arrives,
+and the executor's timers. At 10 ms a 5 s ``pd_appf`` run made 257 drain tasks (26-34 us
+each) against 1391, but in one ``make test`` the flag was logged 12 samples after the
+estimate that raised it (``tests/test_graph.py`` allows 10), so the budget stays at 2 ms.
+A realtime sample's chain ends within it."""
 
 
 def wanted() -> bool:
