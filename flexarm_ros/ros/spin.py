@@ -64,8 +64,9 @@ class Waker:
 
 
 @contextmanager
-def executor_for(*nodes: Any) -> Iterator[Any]:
-    """An executor (:func:`make_executor`) spinning ``nodes``, shut down at the end.
+def executor_for(*nodes: Any, context: Any = None) -> Iterator[Any]:
+    """An executor (:func:`make_executor`, on ``context``) spinning ``nodes``, shut down
+    at the end.
 
     Its shutdown lets the process's ROS context, and so its Fast DDS participant, go:
     a node process that exited without it left the participant's shared-memory segment
@@ -73,7 +74,7 @@ def executor_for(*nodes: Any) -> Iterator[Any]:
     had piled up on this machine), as ``fastdds shm clean`` would otherwise have to
     remove.
     """
-    executor = make_executor()
+    executor = make_executor(context=context)
     for node in nodes:
         executor.add_node(node)
     try:

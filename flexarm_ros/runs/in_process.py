@@ -51,13 +51,12 @@ def _run(p: Plan, request: RunRequest, domain_id: int, progress: Progress | None
     from rclpy.parameter import Parameter
 
     from flexarm_ros.ros.handoff import Handoff, wanted
-    from flexarm_ros.ros.spin import Waker, make_executor
+    from flexarm_ros.ros.spin import Waker, executor_for
 
     ctx = Context()
     use_profile()       # the graph's discovery and heartbeat settings (graph_dds.xml)
     rclpy.init(context=ctx, domain_id=domain_id)
     made: dict[str, Any] = {}
-    ex = None
     try:
         from rclpy.logging import LoggingSeverity, get_logger
 
@@ -67,61 +66,59 @@ def _run(p: Plan, request: RunRequest, domain_id: int, progress: Progress | None
             made[spec.name] = spec.node_class()(context=ctx, parameter_overrides=overrides)
         monitor = Node("flexarm_orchestrator", context=ctx)
         made["flexarm_orchestrator"] = monitor
-        ex = make_executor(context=ctx)
-        for node in made.values():
-            ex.add_node(node)
+        with executor_for(*made.values(), context=ctx) as ex:   # shut down before the
+            # nodes go: else it kept the context, its participant and the nodes' readers
+            # alive, matched, never taking, to a later run on that domain
 
-        def spin_once() -> None:
-            ex.spin_once(timeout_sec=POLL_S)
-            check()
+            def spin_once() -> None:
+                ex.spin_once(timeout_sec=POLL_S)
+                check()
 
-        watch = ExternalWatch(monitor, p.rate_hz) if request.external_plant else None
-        wait_for_graph(monitor, spin_once, p.nodes, request.realtime,
-                       request.discovery_timeout_s, lambda: None,
-                       say_waiting(domain_id) if request.external_plant else None)
-        recorder = made["recorder_node"]
-        if watch is not None:
-            begun = start_external(monitor, spin_once, p.nodes)
-            watch.start()
-            wall = watch_external(p.duration_s, lambda: None, spin_once, progress, begun)
+            watch = ExternalWatch(monitor, p.rate_hz) if request.external_plant else None
+            wait_for_graph(monitor, spin_once, p.nodes, request.realtime,
+                           request.discovery_timeout_s, lambda: None,
+                           say_waiting(domain_id) if request.external_plant else None)
+            recorder = made["recorder_node"]
+            if watch is not None:
+                begun = start_external(monitor, spin_once, p.nodes)
+                watch.start()
+                wall = watch_external(p.duration_s, lambda: None, spin_once, progress, begun)
+                recorder.request_finish()
+                while not recorder.finished:
+                    spin_once()
+                return PlantSummary(mode="realtime", wall_s=wall), wall, watch.report()
+            if request.realtime:             # the plant's samples go out from its start
+                wait_hearing(monitor, spin_once, p.nodes)
+            plant = made["plant_node"]
+            handoff = Handoff(ex)           # messages between the nodes, past Fast DDS
+            if wanted():
+                handoff.take_over(made.values())
+            waker = Waker(monitor, 0.1, plant.done)
+            start = time.monotonic()
+            plant.start()
+            while not plant.finished:   # events run in C++ between the 0.1 s checks
+                if not rclpy.ok(context=ctx):
+                    raise RunError("interrupted")
+                waker.spin(ex, 0.1)
+                handoff.check()
+                check()
+                if request.realtime:
+                    check_behind(time.monotonic() - start, p.duration_s)
+                if progress is not None:
+                    progress(plant.plant.time)
+            wall = time.monotonic() - start
+            plant.write_summary()
             recorder.request_finish()
-            while not recorder.finished:
+            deadline = time.monotonic() + 30.0
+            while not recorder.finished and time.monotonic() < deadline:
                 spin_once()
-            return PlantSummary(mode="realtime", wall_s=wall), wall, watch.report()
-        if request.realtime:             # the plant's samples go out from its start
-            wait_hearing(monitor, spin_once, p.nodes)
-        plant = made["plant_node"]
-        handoff = Handoff(ex)           # messages between the nodes, past Fast DDS
-        if wanted():
-            handoff.take_over(made.values())
-        waker = Waker(monitor, 0.1, plant.done)
-        start = time.monotonic()
-        plant.start()
-        while not plant.finished:   # events run in C++ between the 0.1 s checks
-            if not rclpy.ok(context=ctx):
-                raise RunError("interrupted")
-            waker.spin(ex, 0.1)
-            handoff.check()
-            check()
-            if request.realtime:
-                check_behind(time.monotonic() - start, p.duration_s)
-            if progress is not None:
-                progress(plant.plant.time)
-        wall = time.monotonic() - start
-        plant.write_summary()
-        recorder.request_finish()
-        deadline = time.monotonic() + 30.0
-        while not recorder.finished and time.monotonic() < deadline:
-            spin_once()
-            handoff.check()
-        if plant.run.summary.exit_status != 0:
-            raise RunError(f"plant_node: {plant.run.summary.error}")
-        if recorder.error:
-            raise RunError(f"recorder_node: {recorder.error}")
-        return plant.run.summary, wall, None
+                handoff.check()
+            if plant.run.summary.exit_status != 0:
+                raise RunError(f"plant_node: {plant.run.summary.error}")
+            if recorder.error:
+                raise RunError(f"recorder_node: {recorder.error}")
+            return plant.run.summary, wall, None
     finally:
-        if ex is not None:   # else it kept the context, its participant and the nodes'
-            ex.shutdown()    # readers alive: matched, never taking, to a later run there
         for node in reversed(list(made.values())):
             node.destroy_node()
         ctx.try_shutdown()
