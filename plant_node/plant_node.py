@@ -118,8 +118,10 @@ class PlantNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    """Entry point of ``ros2 run flexarm_ros plant_node``."""
-    run_node("plant_node", PlantNode, spin_run, args)
+    """Entry point of ``ros2 run flexarm_ros plant_node``. Its participant uses no
+    shared memory, so that a stopped reader cannot stop the plant
+    (:mod:`flexarm_ros.ros.dds_profile`)."""
+    run_node("plant_node", PlantNode, spin_run, args, shared_memory=False)
 
 
 if __name__ == "__main__":

@@ -304,6 +304,34 @@ def test_a_killed_node_ends_the_run_within_a_second(tmp_path: Path, victim: str)
     assert 0 < counts[c.HUB_STATE.name] < 30000
 
 
+def _fast_dds_segments(pid: int) -> int:
+    """How many Fast DDS shared-memory segments (``/dev/shm/fastrtps*``) ``pid`` maps."""
+    with open(f"/proc/{pid}/maps") as maps:
+        return len({line.split()[-1] for line in maps if "/dev/shm/fastrtps" in line})
+
+
+@pytest.mark.timeout(300)
+def test_the_plants_process_maps_no_shared_memory_and_still_talks_to_every_node(
+        tmp_path: Path) -> None:
+    """A stopped reader's shared-memory port can block a writer (a realtime plant was
+    caught in that wait while the PD was stopped), so the plant's process keeps Fast
+    DDS's shared memory out (flexarm_ros/ros/dds_profile.py); the other nodes keep it,
+    and every topic still flows to and from the plant."""
+    proc = _start_run(tmp_path, "pd_appf", "--duration", "4")
+    _wait_for_progress(proc, tmp_path, 200_000, timeout=180)
+    segments = {name: _fast_dds_segments(pid) for name, pid in _children(proc.pid).items()}
+    out, err = proc.communicate(timeout=240)
+    result = json.loads(out)
+    assert result["status"] == 0, err[-2000:]
+    assert segments["plant_node"] == 0 and len(segments) == 6, segments
+    assert all(n > 0 for name, n in segments.items() if name != "plant_node"), segments
+    counts = _strict_count(Path(result["bag"]))
+    samples = round(4 * result["rate_hz"])
+    for topic in (c.HUB_STATE.name, c.PZT_SENSOR_TOPIC.name, c.TORQUE_COMMAND.name,
+                  c.ACTUATOR_COMMAND.name):
+        assert counts[topic] == samples, (topic, counts)
+
+
 @pytest.mark.timeout(300)
 @pytest.mark.realtime   # a realtime run: make test runs it alone, after the rest
 def test_realtime_plant_zeroes_the_torque_when_the_pd_dies(tmp_path: Path) -> None:
@@ -372,6 +400,48 @@ def test_realtime_plant_zeroes_the_torque_when_the_pd_dies(tmp_path: Path) -> No
         f"held torques that no command sent: {late[len(late) - unrecorded:]}, "
         f"{in_flight} answers unrecorded at most")
     assert after[-hold - 1:].tolist() == [0.0] * (hold + 1)
+
+
+def _on_cpu_ns(pid: int) -> int:
+    """Time the main thread of ``pid`` has run on a CPU [ns] (``/proc/PID/schedstat``)."""
+    with open(f"/proc/{pid}/schedstat") as stat:
+        return int(stat.read().split()[0])
+
+
+@pytest.mark.timeout(300)
+@pytest.mark.realtime   # a realtime run: make test runs it alone, after the rest
+def test_a_pd_stopped_and_resumed_a_hundred_times_never_stops_the_plant(tmp_path: Path
+                                                                         ) -> None:
+    """A reader's process stopped while it holds its Fast DDS shared-memory port's lock
+    blocks a writer to that port until it resumes. With the plant on shared memory, 17
+    of 400 such 0.1 s stops of the PD (4 runs of 100, 2026-12-22) left the plant's main
+    thread with no CPU time at all for the stop; so the plant keeps off shared memory
+    (flexarm_ros/ros/dds_profile.py), and in each stop it goes on stepping (10.6 ms of
+    CPU or more in the 90 ms measured, in each of 400 stops)."""
+    cycles, stop_s, run_s = 100, 0.1, 0.05
+    proc = _start_run(tmp_path, "pd", "--realtime", "--duration",
+                      str(4 + cycles * (stop_s + run_s) + 2))
+    _wait_for_progress(proc, tmp_path, 300_000)
+    nodes = _children(proc.pid)
+    pd, plant = nodes["pd_node"], nodes["plant_node"]
+    ran_ms = []
+    try:
+        for _ in range(cycles):
+            os.kill(pd, signal.SIGSTOP)
+            time.sleep(0.01)                        # the stop has landed
+            start = _on_cpu_ns(plant)
+            time.sleep(stop_s - 0.01)
+            ran_ms.append((_on_cpu_ns(plant) - start) / 1e6)
+            os.kill(pd, signal.SIGCONT)
+            time.sleep(run_s)
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(pd, signal.SIGCONT)
+    out, err = proc.communicate(timeout=120)
+    assert json.loads(out)["status"] == 0, err[-2000:]
+    stalled = [i for i, ms in enumerate(ran_ms) if ms < 1.0]
+    assert not stalled, (f"the plant's main thread ran < 1 ms in {len(stalled)} of "
+                         f"{cycles} stops of the PD: {[ran_ms[i] for i in stalled]} ms")
 
 
 @pytest.mark.timeout(300)

@@ -193,14 +193,14 @@ def freeze_heap() -> None:
 
 
 def run_node(name: str, make: Callable[[], Any], spin: Callable[[Any], int | None],
-             args: list[str] | None = None) -> None:
+             args: list[str] | None = None, shared_memory: bool = True) -> None:
     """The standard ``main()``: init, build the node, spin, shut down, exit.
 
     A :class:`ConfigError` (bad parameter or config file) prints one line and exits
     with status 2; Ctrl-C and an external shutdown exit quietly. ``spin`` may return
     an exit status (for example 1 when a lockstep run timed out).
     """
-    run_nodes(name, lambda: [make()], lambda nodes: spin(nodes[0]), args)
+    run_nodes(name, lambda: [make()], lambda nodes: spin(nodes[0]), args, shared_memory)
 
 
 class _StartInterruptedError(Exception):
@@ -208,9 +208,11 @@ class _StartInterruptedError(Exception):
 
 
 def run_nodes(name: str, make: Callable[[], list[Any]],
-              spin: Callable[[list[Any]], int | None], args: list[str] | None = None
-              ) -> None:
-    """:func:`run_node` for a process of several nodes (``make`` returns them all)."""
+              spin: Callable[[list[Any]], int | None], args: list[str] | None = None,
+              shared_memory: bool = True) -> None:
+    """:func:`run_node` for a process of several nodes (``make`` returns them all).
+    ``shared_memory=False`` keeps Fast DDS's shared-memory transport out of the process
+    (:func:`~flexarm_ros.ros.dds_profile.use_profile`)."""
     import rclpy
     from rclpy._rclpy_pybind11 import RCLError, UnknownROSArgsError
     from rclpy.exceptions import NotInitializedException
@@ -225,7 +227,7 @@ def run_nodes(name: str, make: Callable[[], list[Any]],
     interrupt.install()
     try:
         check_params_files(argv)
-        use_profile()               # the graph's discovery and heartbeat settings
+        use_profile(shared_memory=shared_memory)    # discovery, heartbeats, transports
         rclpy.init(args=argv)
     except ConfigError as exc:
         print(f"{name}: error: {exc}", file=sys.stderr)
