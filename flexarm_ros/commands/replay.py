@@ -51,7 +51,7 @@ def run(args: argparse.Namespace) -> int:
 
     from flexarm_ros.bag.repair import damage_warning
     from flexarm_ros.ros.dds_profile import use_fast_acknowledgements
-    from flexarm_ros.ros.spin import make_executor
+    from flexarm_ros.ros.spin import executor_for
 
     try:
         if (warning := damage_warning(args.bag)) is not None:
@@ -61,8 +61,6 @@ def run(args: argparse.Namespace) -> int:
     use_fast_acknowledgements()
     rclpy.init()
     node = Node("flexarm_replay")
-    ex = make_executor()
-    ex.add_node(node)
     bars: list[tqdm] = []       # made at the first progress report: none for a bad bag
 
     def progress(done: int, total: int | None) -> None:
@@ -71,10 +69,11 @@ def run(args: argparse.Namespace) -> int:
         bars[0].update(done - bars[0].n)
 
     try:
-        done = play(node, lambda: ex.spin_once(timeout_sec=0.001), args.bag,
-                    ReplayOptions(rate=args.rate, fast=args.fast, topics=args.topics,
-                                  wait_s=args.wait, clock=args.clock, start_s=args.start,
-                                  end_s=args.end), progress)
+        with executor_for(node) as ex:          # shut down before the node and context
+            done = play(node, lambda: ex.spin_once(timeout_sec=0.001), args.bag,
+                        ReplayOptions(rate=args.rate, fast=args.fast, topics=args.topics,
+                                      wait_s=args.wait, clock=args.clock,
+                                      start_s=args.start, end_s=args.end), progress)
     except BagError as exc:
         raise UsageError(str(exc)) from None
     finally:
