@@ -134,13 +134,15 @@ def realtime(rates: tuple[float, ...] = (250.0, 500.0, 1000.0),
              duration: float = 30.0, at_1khz: float = 60.0) -> list[str]:
     """Deadline misses and the command round trip's distribution at several rates, per
     layout, with the normal scheduler and with SCHED_FIFO + mlockall (wall clock)."""
-    from flexarm_ros.runs.graph import LOOP_NODES
+    from flexarm_ros.runs.graph import realtime_scheduling
 
     rows, held = [], []
-    split = {n: {**FIFO, "cpus": "0" if n == "plant_node" else "1"} for n in LOOP_NODES}
-    for label, grouped in (("two processes (grouped)", True), ("six processes", False)):
+    for label, grouped in (("grouped", True), ("six processes", False)):
+        split = {n: {**v, "cpus": "0" if n == "plant_node" else "1"}
+                 for n, v in realtime_scheduling(FIFO, grouped).items()}
         for sched_label, sched in (("normal", {}),
-                                   ("SCHED_FIFO 80 + mlockall", {n: FIFO for n in LOOP_NODES}),
+                                   ("SCHED_FIFO 80 + mlockall",
+                                    realtime_scheduling(FIFO, grouped)),
                                    ("SCHED_FIFO 80 + mlockall, plant on CPU 0, the rest on 1",
                                     split)):
             best, held_so_far = None, True

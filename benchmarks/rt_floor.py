@@ -229,10 +229,11 @@ def bare_run(layout: list[list[str]], rate: float, duration: float) -> dict[str,
 
 def rt_floor(repeats: int = 3, rate: float = 1000.0, duration: float = 30.0) -> list[str]:
     """The bare realtime graph against the real one (:data:`graph.SCENARIO`, realtime,
-    every loop node under SCHED_FIFO 80 + mlockall), per layout, taking turns."""
+    the loop's nodes under SCHED_FIFO 80 + mlockall as ``flexarm run --rt-priority 80
+    --lock-memory`` puts them), per layout, taking turns."""
     import graph
 
-    from flexarm_ros.runs.graph import LOOP_NODES
+    from flexarm_ros.runs.graph import realtime_scheduling
 
     rows = []
     for label, layout, grouped in (("two processes (grouped)", GROUPED, True),
@@ -246,7 +247,8 @@ def rt_floor(repeats: int = 3, rate: float = 1000.0, duration: float = 30.0) -> 
                                 _stolen(before)))
             before = _cpu_times()
             r = graph._run(duration, in_process=False, realtime=True, rate=rate,
-                           grouped=grouped, scheduling={n: graph.FIFO for n in LOOP_NODES})
+                           grouped=grouped,
+                           scheduling=realtime_scheduling(graph.FIFO, grouped))
             got["graph"].append((r.deadline_misses / max(1, r.steps), r.round_trip_us,
                                  _stolen(before)))
         for kind, runs in got.items():

@@ -8,6 +8,7 @@ import json
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -247,8 +248,64 @@ def test_grouped_realtime_with_the_controllers_on_one_cpu_under_sched_fifo(
                        scheduling=sched, discovery_timeout_s=30.0))
     assert r.status == 0, r.reason
     assert r.steps == 2000
-    log = (Path(r.bag) / "logs" / "controllers.log").read_text()
-    assert "[rls_node]: scheduling: on CPUs [1]; SCHED_FIFO priority 10" in log, log[-800:]
+    logs = Path(r.bag) / "logs"
+    log = (logs / "controllers.log").read_text()
+    assert "[pd_node]: scheduling: on CPUs [1]; SCHED_FIFO priority 10" in log, log[-800:]
+    soft = (logs / "estimator.log").read_text()     # asked for by name: what was asked
+    assert "[rls_node]: scheduling: on CPUs [1]; SCHED_FIFO priority 10" in soft, soft[-800:]
+
+
+def test_realtime_scheduling_puts_a_grouped_estimator_below_the_controllers() -> None:
+    """The mapping, and that ``flexarm run --rt-priority/--lock-memory`` asks for it."""
+    from argparse import Namespace
+
+    from flexarm_ros.commands.run import scheduling_from
+    from flexarm_ros.runs.graph import SOFT_PRIORITY_BELOW, realtime_scheduling
+
+    fifo = {"rt_priority": 80, "lock_memory": True}
+    six = realtime_scheduling(fifo, grouped=False)
+    assert six == {n: fifo for n in LOOP_NODES}
+    grouped = realtime_scheduling(fifo, grouped=True)
+    assert set(grouped) == set(LOOP_NODES)
+    assert grouped["rls_node"] == {"rt_priority": 80 - SOFT_PRIORITY_BELOW,
+                                   "lock_memory": True}
+    assert all(grouped[n] == fifo for n in LOOP_NODES if n != "rls_node")
+    assert realtime_scheduling({"rt_priority": 5}, True)["rls_node"] == {"rt_priority": 1}
+    assert realtime_scheduling({"lock_memory": True}, True)["rls_node"] == {
+        "lock_memory": True}
+    assert realtime_scheduling({}, True) == {} and fifo["rt_priority"] == 80
+    asked = Namespace(rt_priority=80, lock_memory=True, grouped=True)
+    assert scheduling_from(asked) == grouped
+    assert scheduling_from(Namespace(rt_priority=80, lock_memory=True, grouped=False)) == six
+
+
+@pytest.mark.timeout(180)
+@pytest.mark.realtime   # a realtime run: make test runs it alone, after the rest
+def test_grouped_realtime_runs_the_estimator_and_recorder_apart_below_the_controllers(
+        tmp_path: Path, paper_modes: Any) -> None:
+    """What ``flexarm run --grouped --realtime --rt-priority 20`` asks: the plant and the
+    controllers that answer each tick under SCHED_FIFO 20, the estimator and the recorder
+    in a third process at 10 (flexarm_ros/runs/graph.py, ``realtime_scheduling``); the
+    estimates and the flag still come, and the bag holds every sample."""
+    from flexarm_ros.runs.graph import realtime_scheduling
+
+    r = run(RunRequest(load_scenario("zvd_p50_is_appf"), default_config(), tmp_path,
+                       duration_s=5.0, realtime=True, rate_hz=1000.0, grouped=True,
+                       scheduling=realtime_scheduling({"rt_priority": 20}, True),
+                       discovery_timeout_s=30.0))
+    assert r.status == 0, r.reason
+    logs = Path(r.bag) / "logs"
+    assert sorted(p.name for p in logs.iterdir()) == [
+        "controllers.log", "estimator.log", "plant_node.log"]
+    hard, soft = ((logs / f"{name}.log").read_text() for name in ("controllers", "estimator"))
+    for node in ("shaper_node", "pd_node", "ppf_node"):
+        assert f"[{node}]: scheduling: SCHED_FIFO priority 20" in hard, hard[-800:]
+    assert "[rls_node]: scheduling: SCHED_FIFO priority 10" in soft, soft[-800:]
+    assert "[recorder_node]" in soft and "[rls_node]" not in hard, soft[-800:]
+    assert "SCHED_FIFO priority 20" in (logs / "plant_node.log").read_text()
+    assert r.flag_time_s is not None            # the FE model's first two modes
+    np.testing.assert_allclose(r.estimates_hz, paper_modes.frequencies_hz[:2], rtol=5e-3)
+    assert r.message_counts[c.HUB_STATE.name] == r.steps
 
 
 @pytest.mark.timeout(120)

@@ -12,7 +12,7 @@ from flexarm_ros.model.paths import default_bag_root, default_config
 from flexarm_ros.model.schema import UsageError
 from flexarm_ros.ros.authority import NODE_NAME
 from flexarm_ros.runs import orchestrator
-from flexarm_ros.runs.graph import LOOP_NODES
+from flexarm_ros.runs.graph import realtime_scheduling
 from flexarm_ros.runs.orchestrator import RunRequest, RunResult
 from flexarm_ros.runs.scenarios import MAX_DURATION_S, load_scenario
 
@@ -63,8 +63,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "ws://127.0.0.1:PORT while the run goes (default port 8765; 0: any)")
     parser.add_argument("--rt-priority", type=int, default=None, metavar="N",
                         help="with --realtime: every thread of the loop's processes under "
-                             "SCHED_FIFO at priority N (1-98); where the kernel refuses, "
-                             "each node says so and runs on")
+                             "SCHED_FIFO at priority N (1-98; with --grouped the process of "
+                             "the estimator and the recorder at N-10); where the kernel "
+                             "refuses, each node says so and runs on")
     parser.add_argument("--lock-memory", action="store_true",
                         help="with --realtime: mlockall in the loop's processes")
     parser.add_argument("--external-plant", action="store_true",
@@ -97,13 +98,14 @@ def request_from(args: argparse.Namespace, scenario_name: str, bag_root: Path,
 
 def scheduling_from(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
     """``RunRequest.scheduling`` from --rt-priority and --lock-memory: the same for every
-    node of the loop (the recorder keeps the normal scheduler)."""
+    node of the loop, and with --grouped the estimator's process 10 priorities lower
+    (:func:`~flexarm_ros.runs.graph.realtime_scheduling`)."""
     values: dict[str, Any] = {}
     if getattr(args, "rt_priority", None) is not None:
         values["rt_priority"] = args.rt_priority
     if getattr(args, "lock_memory", False):
         values["lock_memory"] = True
-    return {name: values for name in LOOP_NODES} if values else {}
+    return realtime_scheduling(values, bool(getattr(args, "grouped", False)))
 
 
 def describe(r: RunResult) -> str:

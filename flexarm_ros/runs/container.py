@@ -1,11 +1,12 @@
 """Several of the graph's nodes in one process and one executor (ROS 2 composition).
 
-``python -m flexarm_ros.runs.container shaper_node pd_node ... --ros-args --params-file F``
-builds the named nodes, each reading its own section of the parameters file
-(``<node name>: ros__parameters: ...``, the standard ROS 2 layout), and spins them
-in one executor, so messages between them never leave the process. The
+``python -m flexarm_ros.runs.container shaper_node pd_node ...
+--ros-args --params-file F`` builds the named nodes, each reading its own section of the
+parameters file (``<node name>: ros__parameters: ...``, the standard ROS 2 layout), and
+spins them in one executor, so messages between them never leave the process. The
 orchestrator's ``grouped`` layout runs the plant (or a hardware driver) in one
-process and the controllers with the recorder in this one.
+process and the controllers with the recorder in this one; in realtime, the estimator
+and the recorder in a second one (:mod:`flexarm_ros.runs.processes`).
 
 It exits when ROS shuts down (SIGINT, SIGTERM) or, when it hosts the recorder,
 once the recorder has closed its bag.

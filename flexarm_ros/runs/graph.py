@@ -168,6 +168,40 @@ CONTAINABLE = ("shaper_node", "pd_node", "rls_node", "ppf_node", "excitation_nod
 """The nodes :mod:`flexarm_ros.runs.container` can host (the plant keeps its own process,
 where a hardware driver would be)."""
 
+SOFT_NODES = ("rls_node", "recorder_node")
+"""The nodes whose answers no realtime tick waits for: the estimator (the PPF takes its
+latest estimates) and the recorder. A realtime grouped run hosts them in a container of
+their own, below the controllers' priority (:func:`realtime_scheduling`)."""
+
+SOFT_PRIORITY_BELOW = 10
+"""How far below the loop's ``rt_priority`` a realtime grouped run's estimator process
+runs (at least priority 1)."""
+
+
+def realtime_scheduling(values: dict[str, Any], grouped: bool) -> dict[str, dict[str, Any]]:
+    """``RunRequest.scheduling`` that gives ``values`` (``rt_priority``, ``lock_memory``,
+    ...) to the loop's nodes, as ``flexarm run --rt-priority`` does: to all of
+    :data:`LOOP_NODES`, and in the grouped layout the estimator's process (with the
+    recorder, :data:`SOFT_NODES`) :data:`SOFT_PRIORITY_BELOW` lower.
+
+    Why, grouped at 1 kHz under SCHED_FIFO 80 + mlockall, ``zvd_p50_is_appf``, 60 s runs
+    taking turns (2026-12-22): the estimator in the controllers' process missed 0.768,
+    0.713 and 1.892 % of the deadlines; in a process of its own at priority 70, 0.060,
+    0.118 and 0.108 % (round trip p99 714-796 us against 1312-1832 us). In its own
+    process at the same priority 80 it did worse (30 s: 265-748 misses, 3 runs), and at
+    the normal scheduler it did well in 30 s runs (3-22 misses, 8 runs) but broke down
+    in 2 of 5 runs of 60 s (2.27 and 13.2 %). ``benchmarks/results.md``, "Realtime
+    mode"."""
+    if not values:
+        return {}
+    out = {name: dict(values) for name in LOOP_NODES}
+    if grouped and "rt_priority" in values:
+        for name in SOFT_NODES:
+            if name in out:
+                out[name]["rt_priority"] = max(1, int(values["rt_priority"])
+                                               - SOFT_PRIORITY_BELOW)
+    return out
+
 
 def params_file(nodes: list[NodeSpec]) -> dict[str, Any]:
     """A ROS 2 parameters file (``--params-file``) holding each node's parameters."""
