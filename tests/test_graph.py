@@ -248,11 +248,8 @@ def test_grouped_realtime_with_the_controllers_on_one_cpu_under_sched_fifo(
                        scheduling=sched, discovery_timeout_s=30.0))
     assert r.status == 0, r.reason
     assert r.steps == 2000
-    logs = Path(r.bag) / "logs"
-    log = (logs / "controllers.log").read_text()
-    assert "[pd_node]: scheduling: on CPUs [1]; SCHED_FIFO priority 10" in log, log[-800:]
-    soft = (logs / "estimator.log").read_text()     # asked for by name: what was asked
-    assert "[rls_node]: scheduling: on CPUs [1]; SCHED_FIFO priority 10" in soft, soft[-800:]
+    log = (Path(r.bag) / "logs" / "controllers.log").read_text()   # one scheduling: 2 processes
+    assert "[rls_node]: scheduling: on CPUs [1]; SCHED_FIFO priority 10" in log, log[-800:]
 
 
 def test_realtime_scheduling_puts_a_grouped_estimator_below_the_controllers() -> None:
@@ -260,7 +257,7 @@ def test_realtime_scheduling_puts_a_grouped_estimator_below_the_controllers() ->
     from argparse import Namespace
 
     from flexarm_ros.commands.run import scheduling_from
-    from flexarm_ros.runs.graph import SOFT_PRIORITY_BELOW, realtime_scheduling
+    from flexarm_ros.runs.graph import SOFT_PRIORITY_BELOW, realtime_scheduling, soft_apart
 
     fifo = {"rt_priority": 80, "lock_memory": True}
     six = realtime_scheduling(fifo, grouped=False)
@@ -274,6 +271,9 @@ def test_realtime_scheduling_puts_a_grouped_estimator_below_the_controllers() ->
     assert realtime_scheduling({"lock_memory": True}, True)["rls_node"] == {
         "lock_memory": True}
     assert realtime_scheduling({}, True) == {} and fifo["rt_priority"] == 80
+    # a third process only where the estimator is scheduled otherwise (soft_apart)
+    assert soft_apart(grouped, realtime=True) and not soft_apart(grouped, realtime=False)
+    assert not soft_apart(six, realtime=True) and not soft_apart({}, realtime=True)
     asked = Namespace(rt_priority=80, lock_memory=True, grouped=True)
     assert scheduling_from(asked) == grouped
     assert scheduling_from(Namespace(rt_priority=80, lock_memory=True, grouped=False)) == six

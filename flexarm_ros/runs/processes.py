@@ -26,7 +26,7 @@ from flexarm_ros.ros import interrupt
 from flexarm_ros.ros.dds_profile import use_profile
 from flexarm_ros.runs.external import ExternalReport, ExternalWatch
 from flexarm_ros.runs.forked import Launcher, ZygoteError
-from flexarm_ros.runs.graph import CONTAINABLE, SOFT_NODES, NodeSpec, params_file
+from flexarm_ros.runs.graph import CONTAINABLE, SOFT_NODES, NodeSpec, params_file, soft_apart
 from flexarm_ros.runs.request import RunRequest
 from flexarm_ros.runs.support import (
     GRACE_S,
@@ -92,25 +92,26 @@ LAUNCH = [sys.executable, "-m", "flexarm_ros.runs.launch"]
 """How a node process starts (a Ctrl-C during its imports ends it quietly)."""
 
 CONTAINER = "controllers"
-"""Name of the process that hosts the controllers and the recorder (grouped layout)."""
+"""Name of the process that hosts the controllers and the recorder (grouped layout; the
+controllers alone when the soft nodes are apart, :data:`SOFT_CONTAINER`)."""
 
 SOFT_CONTAINER = "estimator"
 """Name of the process that hosts the estimator and the recorder in a realtime grouped
-run (:data:`~flexarm_ros.runs.graph.SOFT_NODES`), apart from the controllers that answer
-each tick."""
+run that schedules the estimator otherwise than the controllers
+(:data:`~flexarm_ros.runs.graph.SOFT_NODES`, :func:`~flexarm_ros.runs.graph.soft_apart`)."""
 
 
 def _process_groups(nodes: list[NodeSpec], grouped: bool, bag_dir: Path,
-                    realtime: bool = False
+                    apart: bool = False
                     ) -> dict[str, tuple[list[NodeSpec], list[str]]]:
     """Process name -> (its nodes, its command line). One node per process, or with
-    ``grouped`` the containable nodes together in :mod:`flexarm_ros.runs.container`; a
-    realtime grouped run puts the soft nodes in a second container, so that the two run
-    at different priorities (:func:`~flexarm_ros.runs.graph.realtime_scheduling`)."""
+    ``grouped`` the containable nodes together in :mod:`flexarm_ros.runs.container`;
+    with ``apart`` the soft nodes in a second container, so that the two run at
+    different priorities (:func:`~flexarm_ros.runs.graph.soft_apart`)."""
     together = [n for n in nodes if grouped and n.name in CONTAINABLE]
     groups = {n.name: ([n], [*LAUNCH, n.module, *n.ros_args()])
               for n in nodes if n not in together}
-    soft = [n for n in together if realtime and n.name in SOFT_NODES]
+    soft = [n for n in together if apart and n.name in SOFT_NODES]
     for name, members, params in (
             (CONTAINER, [n for n in together if n not in soft], "container_params.yaml"),
             (SOFT_CONTAINER, soft, "estimator_params.yaml")):
@@ -144,7 +145,8 @@ def _run(p: Plan, request: RunRequest, domain_id: int, progress: Progress | None
     logs.mkdir(exist_ok=True)
     env = child_env(domain_id, localhost=not request.external_plant)
     procs: dict[str, Process] = {}
-    groups = _process_groups(p.nodes, request.grouped, p.bag_dir, request.realtime)
+    groups = _process_groups(p.nodes, request.grouped, p.bag_dir,
+                             soft_apart(request.scheduling, request.realtime))
     modules = {n.module for n in p.nodes} | {command[3] for _, command in groups.values()}
     launcher = Launcher(sorted(modules), env, logs)     # its imports overlap ours
     order = list(groups)
