@@ -138,11 +138,9 @@ def realtime(rates: tuple[float, ...] = (250.0, 500.0, 1000.0),
 
     rows, held = [], []
     for label, grouped in (("grouped", True), ("six processes", False)):
-        split = {n: {**v, "cpus": "0" if n == "plant_node" else "1"}
-                 for n, v in realtime_scheduling(FIFO, grouped).items()}
-        for sched_label, sched in (("normal", {}),
-                                   ("SCHED_FIFO 80 + mlockall",
-                                    realtime_scheduling(FIFO, grouped)),
+        fifo = realtime_scheduling(FIFO, grouped)
+        split = {n: {**v, "cpus": "0" if n == "plant_node" else "1"} for n, v in fifo.items()}
+        for sched_label, sched in (("normal", {}), ("SCHED_FIFO 80 + mlockall", fifo),
                                    ("SCHED_FIFO 80 + mlockall, plant on CPU 0, the rest on 1",
                                     split)):
             best, held_so_far = None, True

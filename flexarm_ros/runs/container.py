@@ -5,8 +5,9 @@
 parameters file (``<node name>: ros__parameters: ...``, the standard ROS 2 layout), and
 spins them in one executor, so messages between them never leave the process. The
 orchestrator's ``grouped`` layout runs the plant (or a hardware driver) in one
-process and the controllers with the recorder in this one; in realtime, the estimator
-and the recorder in a second one (:mod:`flexarm_ros.runs.processes`).
+process and the controllers with the recorder in this one; a realtime run that
+schedules the estimator apart, the estimator and the recorder in a second one
+(:func:`flexarm_ros.runs.graph.soft_apart`).
 
 It exits when ROS shuts down (SIGINT, SIGTERM) or, when it hosts the recorder,
 once the recorder has closed its bag.

@@ -170,22 +170,9 @@ where a hardware driver would be)."""
 
 SOFT_NODES = ("rls_node", "recorder_node")
 """The nodes whose answers no realtime tick waits for: the estimator (the PPF takes its
-latest estimates) and the recorder. A realtime grouped run hosts them in a container of
-their own, below the controllers' priority (:func:`realtime_scheduling`,
-:func:`soft_apart`)."""
-
-def soft_apart(scheduling: Mapping[str, Mapping[str, Any]], realtime: bool) -> bool:
-    """Whether a grouped run hosts :data:`SOFT_NODES` in a container of their own: in
-    realtime, when the estimator is to be scheduled otherwise than the other controllers
-    (as :func:`realtime_scheduling` asks). Under one scheduler for all, a third process
-    only costs: at the normal scheduler a realtime grouped run with it missed 0.347 /
-    4.227 / 25.740 % at 250 / 500 / 1000 Hz, against 0.013 / 1.267 / 11.418 % in two
-    processes an hour and a half before (``benchmarks/results.md``, "Realtime mode")."""
-    if not realtime:
-        return False
-    soft = dict(scheduling.get("rls_node", {}))
-    return any(dict(scheduling.get(n, {})) != soft for n in CONTAINABLE
-               if n not in SOFT_NODES)
+latest estimates) and the recorder. A realtime grouped run that schedules the estimator
+apart (:func:`soft_apart`) hosts them in a container of their own, which
+:func:`realtime_scheduling` puts below the controllers' priority."""
 
 
 SOFT_PRIORITY_BELOW = 10
@@ -209,13 +196,25 @@ def realtime_scheduling(values: dict[str, Any], grouped: bool) -> dict[str, dict
     mode"."""
     if not values:
         return {}
-    out = {name: dict(values) for name in LOOP_NODES}
+    soft = values
     if grouped and "rt_priority" in values:
-        for name in SOFT_NODES:
-            if name in out:
-                out[name]["rt_priority"] = max(1, int(values["rt_priority"])
-                                               - SOFT_PRIORITY_BELOW)
-    return out
+        soft = {**values, "rt_priority": max(1, int(values["rt_priority"])
+                                             - SOFT_PRIORITY_BELOW)}
+    return {name: dict(soft if name in SOFT_NODES else values) for name in LOOP_NODES}
+
+
+def soft_apart(scheduling: Mapping[str, Mapping[str, Any]], realtime: bool) -> bool:
+    """Whether a grouped run hosts :data:`SOFT_NODES` in a container of their own: in
+    realtime, when the estimator is to be scheduled otherwise than the other controllers
+    (as :func:`realtime_scheduling` asks). Under one scheduler for all, a third process
+    only costs: at the normal scheduler a realtime grouped run with it missed 0.347 /
+    4.227 / 25.740 % at 250 / 500 / 1000 Hz, against 0.013 / 1.267 / 11.418 % in two
+    processes an hour and a half before (``benchmarks/results.md``, "Realtime mode")."""
+    if not realtime:
+        return False
+    soft = dict(scheduling.get("rls_node", {}))
+    return any(dict(scheduling.get(n, {})) != soft for n in CONTAINABLE
+               if n not in SOFT_NODES)
 
 
 def params_file(nodes: list[NodeSpec]) -> dict[str, Any]:
