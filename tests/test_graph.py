@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+import yaml
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
@@ -21,7 +22,7 @@ from flexarm_ros.ros import contract as c
 from flexarm_ros.runs.closed_loop import run_closed_loop
 from flexarm_ros.runs.domains import allocate_domain
 from flexarm_ros.runs.forked import SWITCH
-from flexarm_ros.runs.graph import LOOP_NODES
+from flexarm_ros.runs.graph import LOCAL_DRAIN_S, LOOP_NODES, compose
 from flexarm_ros.runs.orchestrator import RunRequest, RunResult, child_env, run
 from flexarm_ros.runs.scenarios import load_scenario
 
@@ -120,6 +121,23 @@ def test_grouped_layout_runs_two_processes(recorded: dict[str, RunResult]) -> No
     params = (Path(r.bag) / "container_params.yaml").read_text()
     for node in ("shaper_node", "pd_node", "rls_node", "ppf_node", "recorder_node"):
         assert f"{node}:\n  ros__parameters:" in params
+    # every node but the plant shares the recorder's process: its drain is the short one
+    recorder = yaml.safe_load(params)["recorder_node"]["ros__parameters"]
+    assert recorder["drain_s"] == LOCAL_DRAIN_S
+
+
+@pytest.mark.parametrize("in_process, grouped, realtime, short", [
+    (True, False, False, True), (True, False, True, True), (False, True, False, True),
+    (False, True, True, False), (False, False, False, False), (False, False, True, False)])
+def test_the_recorder_drains_briefly_only_where_nothing_comes_from_another_process(
+        tmp_path: Path, in_process: bool, grouped: bool, realtime: bool, short: bool) -> None:
+    """A grouped realtime run may put the recorder apart from the controllers, and six
+    processes have the estimator apart: their recorder keeps its 0.3 s quiet time."""
+    nodes = compose(tmp_path / "c.yaml", tmp_path, True, 1.0, 1000.0, realtime,
+                    tmp_path / "s.json", in_process=in_process, grouped=grouped)
+    params = next(n.params for n in nodes if n.name == "recorder_node")
+    assert ("drain_s" in params) == short
+    assert params.get("drain_s", LOCAL_DRAIN_S) == LOCAL_DRAIN_S
 
 
 @pytest.mark.timeout(60)

@@ -75,12 +75,14 @@ def compose(config_file: Path, bag_dir: Path, adaptive: bool, duration_s: float,
             rate_hz: float, realtime: bool, summary_file: Path, in_process: bool = False,
             estimator_start_s: float = 0.0, excitation: bool = False,
             external_plant: bool = False, command_key_file: str = "",
-            estop_at_s: float = 0.0, also_allowed: tuple[str, ...] = ()) -> list[NodeSpec]:
+            estop_at_s: float = 0.0, also_allowed: tuple[str, ...] = (),
+            grouped: bool = False) -> list[NodeSpec]:
     """The nodes of one run, plant first and recorder last (without the plant with
     ``external_plant``: a driver already running, so the nodes that keep time and the
     recorder wait for the orchestrator's ``~/start``). With ``command_key_file`` the
     commanders sign, and the plant and the recorder accept the graph's commanders and
-    ``also_allowed`` (a user's own controllers).
+    ``also_allowed`` (a user's own controllers). ``in_process`` and ``grouped`` name the
+    layout; the recorder's quiet time at the end depends on it (:data:`LOCAL_DRAIN_S`).
 
     The recorder writes through a helper process in one process (the executor's
     thread is the bottleneck there, and the other core is idle) and in realtime: there
@@ -109,7 +111,8 @@ def compose(config_file: Path, bag_dir: Path, adaptive: bool, duration_s: float,
                   ("ppf_node", {**control, "lockstep": lockstep})]
     specs.append(("recorder_node", {"bag_dir": str(bag_dir), "lockstep": lockstep,
                                     "writer_process": in_process or realtime,
-                                    **({"drain_s": IN_PROCESS_DRAIN_S} if in_process else {}),
+                                    **({"drain_s": LOCAL_DRAIN_S}
+                                       if in_process or (grouped and lockstep) else {}),
                                     # a driver's run: keep its duration from ~/start on
                                     **({"window_s": float(duration_s)} if external_plant
                                        else {})}))
@@ -129,9 +132,16 @@ def compose(config_file: Path, bag_dir: Path, adaptive: bool, duration_s: float,
     return [node_spec(name, params) for name, params in specs]
 
 
-IN_PROCESS_DRAIN_S = 0.05
-"""The recorder's quiet time that ends its drain in one process [s] (its default, 0.3 s,
-is for messages that come from other processes)."""
+LOCAL_DRAIN_S = 0.05
+"""The recorder's quiet time that ends its drain [s] when nothing is still on its way to
+it from another process once the plant has exited: in one process, and in a grouped
+lockstep run (every node but the plant shares the recorder's process, where Fast DDS
+delivers as it publishes, and the plant waited for its readers' acknowledgements before
+it exited; the orchestrator asks for the drain after that). The recorder's default,
+0.3 s, is for messages that come from other processes: a six-process run's estimator
+may still be working through its queue. In a grouped 30 s ``pd_appf`` run the drain was
+most of the 0.51 s from the last sample to the exit (``benchmarks/results.md``, "Whole
+commands")."""
 SIGNED = ("plant_node", "pd_node", "ppf_node", "excitation_node", "recorder_node")
 """The nodes that hold the run's command key: the commanders sign, the plant and the
 recorder check (:mod:`flexarm_ros.ros.authority`)."""

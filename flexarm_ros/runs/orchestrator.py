@@ -113,7 +113,7 @@ def plan(request: RunRequest) -> Plan:
                     estimator_start_s=request.estimator_start_s,
                     excitation=sc.excitation, external_plant=request.external_plant,
                     command_key_file=str(Path(key).resolve()) if key is not None else "",
-                    estop_at_s=request.estop_at_s or 0.0,
+                    estop_at_s=request.estop_at_s or 0.0, grouped=request.grouped,
                     also_allowed=check_commanders(request.also_allowed)
                     if request.also_allowed else ())
     nodes = [dataclasses.replace(n, params={**n.params, **request.scheduling[n.name]})

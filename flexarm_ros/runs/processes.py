@@ -29,6 +29,7 @@ from flexarm_ros.runs.forked import Launcher, ZygoteError
 from flexarm_ros.runs.graph import CONTAINABLE, SOFT_NODES, NodeSpec, params_file, soft_apart
 from flexarm_ros.runs.request import RunRequest
 from flexarm_ros.runs.support import (
+    EXIT_POLL_S,
     GRACE_S,
     POLL_S,
     POST_FAILURE_S,
@@ -40,6 +41,7 @@ from flexarm_ros.runs.support import (
     read_summary,
     say_waiting,
     start_external,
+    trigger_clients,
     wait_for_graph,
     wait_hearing,
     watch_external,
@@ -47,6 +49,10 @@ from flexarm_ros.runs.support import (
 
 Process = Any
 """A node process: a ``subprocess.Popen`` or a :class:`~.forked.ForkedProcess`."""
+
+PLANT_START, RECORDER_FINISH = "/plant_node/start", "/recorder_node/finish"
+"""The services a run of separate processes calls: the plant's start of a lockstep or
+realtime run, and the recorder's drain at its end."""
 
 
 def _describe_exit(code: int) -> str:
@@ -183,11 +189,17 @@ def _run(p: Plan, request: RunRequest, domain_id: int, progress: Progress | None
         ex.spin_once(timeout_sec=POLL_S)
         check()
 
-    def spin_poll() -> None:
-        """Handle events for POLL_S (in C++), so the checks run 20 times a second and
-        not once per received message."""
-        ex.spin_until_future_complete(never, timeout_sec=POLL_S)
+    def spin_poll(timeout_s: float = POLL_S) -> None:
+        """Handle events for ``timeout_s`` (in C++), so the checks run at that interval
+        and not once per received message."""
+        ex.spin_until_future_complete(never, timeout_sec=timeout_s)
         check()
+
+    def wait_exit(proc: Process, deadline: float) -> None:
+        """Spin until ``proc`` has exited or ``deadline`` (monotonic) has passed, looking
+        every :data:`EXIT_POLL_S`."""
+        while proc.poll() is None and time.monotonic() < deadline:
+            spin_poll(EXIT_POLL_S)
 
     def stop_others() -> None:
         """Stop every node process the run started but the recorder's."""
@@ -200,6 +212,7 @@ def _run(p: Plan, request: RunRequest, domain_id: int, progress: Progress | None
                 raise RunError(f"{name} died ({_describe_exit(code)})",
                                _log_tail(logs / f"{name}.log"), timed=True)
 
+    clients: dict[str, Any] = {}
     try:
         for name, (_, command) in groups.items():
             try:
@@ -207,9 +220,12 @@ def _run(p: Plan, request: RunRequest, domain_id: int, progress: Progress | None
             except ZygoteError as exc:
                 raise RunError(f"cannot start {name}", str(exc)) from None
         watch = ExternalWatch(monitor, p.rate_hz) if request.external_plant else None
+        clients = trigger_clients(monitor, [RECORDER_FINISH] + (
+            [] if request.external_plant else [PLANT_START]))
         wait_for_graph(monitor, spin_once, p.nodes, request.realtime,
                        request.discovery_timeout_s, alive,
-                       say_waiting(domain_id) if request.external_plant else None)
+                       say_waiting(domain_id) if request.external_plant else None,
+                       clients.get(PLANT_START))
         if watch is not None:
             begun = start_external(monitor, spin_once, p.nodes)
             watch.start()
@@ -218,14 +234,14 @@ def _run(p: Plan, request: RunRequest, domain_id: int, progress: Progress | None
         else:
             if request.realtime:         # the plant's samples go out from its start
                 wait_hearing(monitor, spin_once, p.nodes)
-            call_service(monitor, spin_once, "/plant_node/start")
+            call_service(monitor, spin_once, PLANT_START, client=clients[PLANT_START])
             if progress is not None:
                 follow_clock()
             start = time.monotonic()
             plant = procs["plant_node"]
             while plant.poll() is None:
                 alive(("plant_node",))
-                spin_poll()
+                spin_poll(EXIT_POLL_S)
                 if request.realtime:
                     check_behind(time.monotonic() - start, p.duration_s)
                 if progress is not None:
@@ -237,10 +253,8 @@ def _run(p: Plan, request: RunRequest, domain_id: int, progress: Progress | None
                 raise RunError(f"plant_node died ({_describe_exit(plant.returncode)})", reason,
                                timed=True)
         alive(("plant_node",))
-        call_service(monitor, spin_once, "/recorder_node/finish")
-        deadline = time.monotonic() + 30.0
-        while procs[recorder_proc].poll() is None and time.monotonic() < deadline:
-            spin_once()
+        call_service(monitor, spin_once, RECORDER_FINISH, client=clients[RECORDER_FINISH])
+        wait_exit(procs[recorder_proc], time.monotonic() + 30.0)
         return summary, wall, None if watch is None else watch.report()
     except RunError:
         if request.realtime:    # the plant runs on: record what it did after the failure
@@ -249,7 +263,8 @@ def _run(p: Plan, request: RunRequest, domain_id: int, progress: Progress | None
                 spin_poll()
         stop_others()
         if recorder_proc in procs and procs[recorder_proc].poll() is None:
-            _drain_recorder(monitor, spin_once, procs[recorder_proc])
+            _drain_recorder(monitor, spin_once, procs[recorder_proc],
+                            clients.get(RECORDER_FINISH))
         raise
     finally:
         stop_others()
@@ -265,8 +280,8 @@ DRAIN_AFTER_FAILURE_S = 10.0
 it (``~/finish``, as at a run's end) before it is stopped with SIGINT [s]."""
 
 
-def _drain_recorder(monitor: Any, spin_once: Callable[[], None], recorder: Process
-                    ) -> None:
+def _drain_recorder(monitor: Any, spin_once: Callable[[], None], recorder: Process,
+                    client: Any = None) -> None:
     """After a failure, once the other nodes are stopped: ask the recorder to finish (it
     closes once nothing has come for ``drain_s``) and wait for it to exit, for at most
     :data:`DRAIN_AFTER_FAILURE_S` or until a Ctrl-C (``spin_once`` raises it). A
@@ -275,7 +290,7 @@ def _drain_recorder(monitor: Any, spin_once: Callable[[], None], recorder: Proce
     which a SIGINT would have thrown away."""
     deadline = time.monotonic() + DRAIN_AFTER_FAILURE_S
     try:
-        call_service(monitor, spin_once, "/recorder_node/finish", DRAIN_AFTER_FAILURE_S)
+        call_service(monitor, spin_once, RECORDER_FINISH, DRAIN_AFTER_FAILURE_S, client)
         while recorder.poll() is None and time.monotonic() < deadline:
             spin_once()
     except (RunError, KeyboardInterrupt):   # no answer, or Ctrl-C: it is stopped anyway

@@ -19,6 +19,12 @@ from flexarm_ros.runs.graph import NODE_TOPICS, STARTED, NodeSpec, expected_conn
 
 GRACE_S = 3.0
 POLL_S = 0.05
+EXIT_POLL_S = 0.01
+"""How often the orchestrator looks whether a node process it waits for has exited [s]:
+the plant's through a run, the recorder's after its drain. At :data:`POLL_S` each of
+the two waits added 25 ms on average to every run's tail. The orchestrator's own CPU
+time in 30 s grouped ``pd_appf`` runs stayed within the machine's noise (0.59-0.64 s
+against 0.51-0.66 s at :data:`POLL_S`, three runs each taking turns, 2026-12-24)."""
 POST_FAILURE_S = 0.2
 """Realtime: how long the plant and the recorder run on after a node failed [s], so the
 bag shows the plant's watchdog at work."""
@@ -79,14 +85,17 @@ def check_behind(wall_s: float, duration_s: float) -> None:
 
 def wait_for_graph(node: Any, spin_once: Callable[[], None], nodes: list[NodeSpec],
                    realtime: bool, timeout_s: float, alive: Callable[[], None],
-                   notify: Callable[[int, bool, list[str]], None] | None = None) -> None:
-    """Spin until every expected connection and the plant's start service exist;
-    ``notify`` hears what is still missing, once a second."""
+                   notify: Callable[[int, bool, list[str]], None] | None = None,
+                   start_client: Any = None) -> None:
+    """Spin until every expected connection and the plant's start service exist
+    (``start_client``: the client that will call it, else one made here); ``notify``
+    hears what is still missing, once a second."""
     from std_srvs.srv import Trigger
 
     external = all(n.name != "plant_node" for n in nodes)
     expected = expected_connections(nodes, realtime, external_plant=external)
-    client = None if external else node.create_client(Trigger, "/plant_node/start")
+    client = None if external else (
+        start_client or node.create_client(Trigger, "/plant_node/start"))
     start = time.monotonic()
     deadline = start + timeout_s
     missing: list[str] = []
@@ -114,19 +123,36 @@ SERVICE_TIMEOUT_S = 10.0
 
 
 def call_service(node: Any, spin_once: Callable[[], None], name: str,
-                 timeout_s: float = SERVICE_TIMEOUT_S) -> Any:
+                 timeout_s: float = SERVICE_TIMEOUT_S, client: Any = None) -> Any:
     """Call the Trigger service ``name`` and return its answer, asking again each
     :data:`RESEND_S` without one. The graph's ``~/start`` and ``~/finish`` services are
     idempotent (a repeated call leaves the node as the first left it), so a second request
     is safe; a first answer lost cost a run "service /plant_node/start did not answer"
-    (test_safety, in a full ``make test`` on a loaded machine)."""
+    (test_safety, in a full ``make test`` on a loaded machine).
+
+    ``client``: one made earlier (:func:`trigger_clients`), kept; else one is made for
+    this call and destroyed after it."""
     from std_srvs.srv import Trigger
 
-    client = node.create_client(Trigger, name)
+    made = client is None
+    if made:
+        client = node.create_client(Trigger, name)
     try:
         return _ask(client, spin_once, name, time.monotonic() + timeout_s, RESEND_S)
     finally:
-        node.destroy_client(client)
+        if made:
+            node.destroy_client(client)
+
+
+def trigger_clients(node: Any, names: list[str]) -> dict[str, Any]:
+    """Trigger clients of the services ``names``, made before they are needed: a client
+    made at its call waited for the service's process to discover it (its answer goes
+    to a reader that process must match first), 60-110 ms of a grouped run's
+    ``/recorder_node/finish`` or ``/plant_node/start`` now and then here; made at the
+    run's start, that discovery happens while the graph's does."""
+    from std_srvs.srv import Trigger
+
+    return {name: node.create_client(Trigger, name) for name in names}
 
 
 RESEND_S = 0.5
