@@ -192,3 +192,63 @@ def test_the_zygote_forks_a_module_of_its_own_and_reports_its_exit(
     for code in (0, 3):
         assert (tmp_path / f"child{code}.log").read_text() == (
             f"child run{code} True ['noisy_mod', '{code}']\n")
+
+
+PROBE = '''import gc
+
+
+def main(args):
+    with open(args[1], "w") as out:
+        out.write(f"{gc.isenabled()} {gc.get_freeze_count()}")
+'''
+
+
+@pytest.mark.timeout(120)
+def test_a_forked_child_collects_and_inherits_the_frozen_heap(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The zygote keeps the collector off and freezes its heap; each child turns it on."""
+    (tmp_path / "gc_probe.py").write_text(PROBE)
+    monkeypatch.chdir(tmp_path)             # the zygote imports the probe from its cwd
+    zygote = forked.Zygote()
+    try:
+        out = tmp_path / "out.txt"
+        child = zygote.start([sys.executable, "-m", "flexarm_ros.runs.launch", "gc_probe",
+                              str(out)], dict(os.environ), tmp_path / "probe.log")
+        assert child.wait(timeout=60) == 0, (tmp_path / "probe.log").read_text()
+        enabled, frozen = out.read_text().split()
+        assert enabled == "True"
+        assert int(frozen) > 50_000        # numpy, scipy, numba and rclpy's objects
+    finally:
+        zygote.close()
+
+
+HEAP = '''import gc, weakref
+from flexarm_ros.ros.params import collect_later, freeze_heap
+
+
+class Cycle:
+    pass
+
+
+def garbage():
+    a, b = Cycle(), Cycle()
+    a.b, b.a = b, a
+    return weakref.ref(a)
+
+
+on = garbage()
+freeze_heap()                       # the collector on: a collection first
+assert on() is None and gc.isenabled()
+collect_later()
+assert not gc.isenabled()
+off = garbage()
+freeze_heap()                       # off: frozen as it is, and the collector on again
+assert off() is not None and gc.isenabled() and gc.get_freeze_count() > 0
+print("ok")
+'''
+
+
+def test_freeze_heap_turns_the_collector_back_on_and_collects_only_if_it_was_on() -> None:
+    res = subprocess.run([sys.executable, "-c", HEAP], capture_output=True, text=True,
+                         cwd=REPO, timeout=60)
+    assert res.stdout.strip() == "ok", res.stderr

@@ -85,6 +85,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run ``flexarm``; return the exit status."""
     argv = list(sys.argv[1:] if argv is None else argv)
     _prestart_zygote(argv)
+    if _chosen(argv) in FORKING and "--in-process" in argv:
+        from flexarm_ros.ros.params import collect_later
+
+        collect_later()     # the runner freezes the heap before it starts the nodes
     args = build_parser(argv).parse_args(argv)
     try:
         return int(args._run(args))

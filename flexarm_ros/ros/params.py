@@ -185,11 +185,29 @@ def freeze_heap() -> None:
     """Move everything the imports allocated (numpy, scipy, numba, rclpy) out of the
     garbage collector's reach, so that a full collection during a run scans only what
     the nodes allocate. Done before the nodes exist: between a node's creation and its
-    executor's first spin nothing should delay."""
+    executor's first spin nothing should delay.
+
+    A process that turned the collector off for its imports (``flexarm run
+    --in-process``, :func:`collect_later`; a child of the zygote has it on) has nothing
+    to collect first: the heap is frozen as it is and the collector turned on."""
     import gc
 
-    gc.collect()
+    if gc.isenabled():
+        gc.collect()
     gc.freeze()
+    gc.enable()
+
+
+def collect_later() -> None:
+    """Turn the garbage collector off until :func:`freeze_heap`, for a process whose
+    imports are most of its start-up and which freezes its heap before it runs (what
+    Python's ``gc.freeze`` documentation advises a parent that forks). The collections
+    during imports and node building are skipped: in a 30 s in-process ``pd_appf`` run two
+    full collections took 34 and 82 ms, both before the first sample, and 25 of the middle
+    generation 36 ms."""
+    import gc
+
+    gc.disable()
 
 
 def run_node(name: str, make: Callable[[], Any], spin: Callable[[Any], int | None],

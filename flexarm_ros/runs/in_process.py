@@ -13,6 +13,7 @@ from flexarm_ros.runs.external import ExternalReport, ExternalWatch
 from flexarm_ros.runs.request import RunRequest
 from flexarm_ros.runs.support import (
     POLL_S,
+    WATCH_POLL_S,
     Plan,
     Progress,
     RunError,
@@ -51,6 +52,7 @@ def _run(p: Plan, request: RunRequest, domain_id: int, progress: Progress | None
     from rclpy.parameter import Parameter
 
     from flexarm_ros.ros.handoff import Handoff, wanted
+    from flexarm_ros.ros.params import freeze_heap
     from flexarm_ros.ros.spin import Waker, executor_for
 
     ctx = Context()
@@ -66,6 +68,7 @@ def _run(p: Plan, request: RunRequest, domain_id: int, progress: Progress | None
             made[spec.name] = spec.node_class()(context=ctx, parameter_overrides=overrides)
         monitor = Node("flexarm_orchestrator", context=ctx)
         made["flexarm_orchestrator"] = monitor
+        freeze_heap()           # what the imports and the nodes allocated, as a node does
         with executor_for(*made.values(), context=ctx) as ex:   # shut down before the
             # nodes go: else it kept the context, its participant and the nodes' readers
             # alive, matched, never taking, to a later run on that domain
@@ -74,8 +77,12 @@ def _run(p: Plan, request: RunRequest, domain_id: int, progress: Progress | None
                 ex.spin_once(timeout_sec=POLL_S)
                 check()
 
+            def spin_watch() -> None:
+                ex.spin_once(timeout_sec=WATCH_POLL_S)
+                check()
+
             watch = ExternalWatch(monitor, p.rate_hz) if request.external_plant else None
-            wait_for_graph(monitor, spin_once, p.nodes, request.realtime,
+            wait_for_graph(monitor, spin_watch, p.nodes, request.realtime,
                            request.discovery_timeout_s, lambda: None,
                            say_waiting(domain_id) if request.external_plant else None)
             recorder = made["recorder_node"]

@@ -29,10 +29,10 @@ from flexarm_ros.runs.forked import Launcher, ZygoteError
 from flexarm_ros.runs.graph import CONTAINABLE, SOFT_NODES, NodeSpec, params_file, soft_apart
 from flexarm_ros.runs.request import RunRequest
 from flexarm_ros.runs.support import (
-    EXIT_POLL_S,
     GRACE_S,
     POLL_S,
     POST_FAILURE_S,
+    WATCH_POLL_S,
     Plan,
     Progress,
     RunError,
@@ -197,9 +197,9 @@ def _run(p: Plan, request: RunRequest, domain_id: int, progress: Progress | None
 
     def wait_exit(proc: Process, deadline: float) -> None:
         """Spin until ``proc`` has exited or ``deadline`` (monotonic) has passed, looking
-        every :data:`EXIT_POLL_S`."""
+        every :data:`WATCH_POLL_S`."""
         while proc.poll() is None and time.monotonic() < deadline:
-            spin_poll(EXIT_POLL_S)
+            spin_poll(WATCH_POLL_S)
 
     def stop_others() -> None:
         """Stop every node process the run started but the recorder's."""
@@ -222,7 +222,7 @@ def _run(p: Plan, request: RunRequest, domain_id: int, progress: Progress | None
         watch = ExternalWatch(monitor, p.rate_hz) if request.external_plant else None
         clients = trigger_clients(monitor, [RECORDER_FINISH] + (
             [] if request.external_plant else [PLANT_START]))
-        wait_for_graph(monitor, spin_once, p.nodes, request.realtime,
+        wait_for_graph(monitor, lambda: spin_poll(WATCH_POLL_S), p.nodes, request.realtime,
                        request.discovery_timeout_s, alive,
                        say_waiting(domain_id) if request.external_plant else None,
                        clients.get(PLANT_START))
@@ -241,7 +241,7 @@ def _run(p: Plan, request: RunRequest, domain_id: int, progress: Progress | None
             plant = procs["plant_node"]
             while plant.poll() is None:
                 alive(("plant_node",))
-                spin_poll(EXIT_POLL_S)
+                spin_poll(WATCH_POLL_S)
                 if request.realtime:
                     check_behind(time.monotonic() - start, p.duration_s)
                 if progress is not None:

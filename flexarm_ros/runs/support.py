@@ -19,12 +19,14 @@ from flexarm_ros.runs.graph import NODE_TOPICS, STARTED, NodeSpec, expected_conn
 
 GRACE_S = 3.0
 POLL_S = 0.05
-EXIT_POLL_S = 0.01
-"""How often the orchestrator looks whether a node process it waits for has exited [s]:
-the plant's through a run, the recorder's after its drain. At :data:`POLL_S` each of
-the two waits added 25 ms on average to every run's tail. The orchestrator's own CPU
-time in 30 s grouped ``pd_appf`` runs stayed within the machine's noise (0.59-0.64 s
-against 0.51-0.66 s at :data:`POLL_S`, three runs each taking turns, 2026-12-24)."""
+WATCH_POLL_S = 0.01
+"""How often the orchestrator looks at what it waits for that wakes no executor [s]:
+the graph's discovery before a run, a node process's exit (the plant's through a run,
+the recorder's after its drain). At :data:`POLL_S` each of these waits added 25 ms on
+average to a run (the discovery of a grouped run was seen only at multiples of 50 ms).
+The orchestrator's own CPU time in 30 s grouped ``pd_appf`` runs stayed within the
+machine's noise (0.59-0.64 s against 0.51-0.66 s at :data:`POLL_S`, three runs each
+taking turns, 2026-12-24)."""
 POST_FAILURE_S = 0.2
 """Realtime: how long the plant and the recorder run on after a node failed [s], so the
 bag shows the plant's watchdog at work."""
