@@ -34,10 +34,10 @@ def _seconds(node: ET.Element | None) -> float:
                                                                            NS)) * 1e-9
 
 
-@pytest.mark.parametrize("path, heartbeat_s", [(GRAPH, 0.05), (GRAPH_UDP, 0.05),
-                                               (REPLAY, 0.001)])
-def test_the_profiles_set_the_announcement_and_the_heartbeat(path: Path, heartbeat_s: float
-                                                              ) -> None:
+@pytest.mark.parametrize("path, heartbeat_s, suppression_s", [
+    (GRAPH, 0.05, 0.01), (GRAPH_UDP, 0.05, 0.01), (REPLAY, 0.001, None)])
+def test_the_profiles_set_the_announcement_and_the_heartbeat(
+        path: Path, heartbeat_s: float, suppression_s: float | None) -> None:
     root = ET.parse(path).getroot()
     participant = root.find("f:participant[@is_default_profile='true']", NS)
     writer = root.find("f:data_writer[@is_default_profile='true']", NS)
@@ -45,6 +45,11 @@ def test_the_profiles_set_the_announcement_and_the_heartbeat(path: Path, heartbe
     lease = participant.find("f:rtps/f:builtin/f:discovery_config/f:leaseAnnouncement", NS)
     assert _seconds(lease) == pytest.approx(0.25)       # the default is 3 s
     assert _seconds(writer.find("f:times/f:heartbeatPeriod", NS)) == pytest.approx(heartbeat_s)
+    suppression = writer.find("f:times/f:nackSupressionDuration", NS)  # Fast DDS's spelling
+    if suppression_s is None:
+        assert suppression is None
+    else:
+        assert _seconds(suppression) == pytest.approx(suppression_s)
 
 
 def test_a_users_profile_or_another_rmw_is_left_alone(tmp_path: Path) -> None:

@@ -4,7 +4,7 @@
      rmw_fastrtps_shared_cpp/src/participant.cpp: no multicast, a default unicast
      metatraffic locator, a UDPv4 transport reaching 32 participants per host,
      127.0.0.1 as the initial peer) without its shared-memory transport, and with
-     graph_dds.xml's announcement and heartbeat periods.
+     graph_dds.xml's announcement and heartbeat periods and NACK suppression.
      Why no shared memory: a reader's process that is stopped (SIGSTOP, a debugger, a
      hung machine) while it holds its port's named mutex blocks a writer that opens
      that port, and the plant stopped stepping with it (a realtime plant caught in a
@@ -36,6 +36,7 @@
   <data_writer profile_name="flexarm_writer" is_default_profile="true">
     <times>
       <heartbeatPeriod><sec>0</sec><nanosec>50000000</nanosec></heartbeatPeriod>
+      <nackSupressionDuration><sec>0</sec><nanosec>10000000</nanosec></nackSupressionDuration>
     </times>
   </data_writer>
 </profiles>
