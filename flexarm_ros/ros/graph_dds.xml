@@ -17,7 +17,10 @@
        the controllers', 12 and 11 % of a CPU, with the plant's thread preempted
        19900 times a second. At 10 ms: 2010 and 1435 wake-ups, 4.0 and 4.4 %, 2170
        preemptions; 10 s of grouped pd_appf took 1.48-1.76 s of system time against
-       2.17-2.98 s (four runs each, taking turns, 2026-12-24). A NACK that comes within
+       2.17-2.98 s (four runs each, taking turns, 2026-12-24); 30 s realtime grouped
+       runs at 1 kHz under SCHED_FIFO 80 + mlockall missed 391, 891 and 471 deadlines of
+       30000 against 1385, 2116 and 690 (with the plant pinned to CPU 0 and the rest to
+       1: 54, 192, 38 against 62, 164, 49). A NACK that comes within
        the 10 ms (a lost datagram: none on the loopback unless a socket buffer
        overflows) is answered after the writer's next heartbeat, within 50 ms. -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
