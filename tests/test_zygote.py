@@ -244,11 +244,15 @@ assert not gc.isenabled()
 off = garbage()
 freeze_heap()                       # off: frozen as it is, and the collector on again
 assert off() is not None and gc.isenabled() and gc.get_freeze_count() > 0
+gc.disable()                        # turned off by someone else: it stays off
+freeze_heap()
+assert not gc.isenabled()
 print("ok")
 '''
 
 
-def test_freeze_heap_turns_the_collector_back_on_and_collects_only_if_it_was_on() -> None:
+def test_freeze_heap_collects_when_on_and_turns_on_only_what_it_deferred() -> None:
+    """On only after collect_later: a collector the program turned off stays off."""
     res = subprocess.run([sys.executable, "-c", HEAP], capture_output=True, text=True,
                          cwd=REPO, timeout=60)
     assert res.stdout.strip() == "ok", res.stderr

@@ -187,15 +187,23 @@ def freeze_heap() -> None:
     the nodes allocate. Done before the nodes exist: between a node's creation and its
     executor's first spin nothing should delay.
 
-    A process that turned the collector off for its imports (``flexarm run
-    --in-process``, :func:`collect_later`; a child of the zygote has it on) has nothing
-    to collect first: the heap is frozen as it is and the collector turned on."""
+    After :func:`collect_later` (``flexarm run --in-process``) there is nothing to
+    collect first: the heap is frozen as it is and the collector turned back on. A
+    collector that someone else turned off stays off."""
     import gc
 
+    global _DEFERRED
     if gc.isenabled():
         gc.collect()
     gc.freeze()
-    gc.enable()
+    if _DEFERRED:
+        _DEFERRED = False
+        gc.enable()
+
+
+_DEFERRED = False
+"""Whether :func:`collect_later` turned the collector off (and :func:`freeze_heap` is to
+turn it on)."""
 
 
 def collect_later() -> None:
@@ -207,7 +215,10 @@ def collect_later() -> None:
     generation 36 ms."""
     import gc
 
-    gc.disable()
+    global _DEFERRED
+    if gc.isenabled():
+        _DEFERRED = True
+        gc.disable()
 
 
 def run_node(name: str, make: Callable[[], Any], spin: Callable[[Any], int | None],
