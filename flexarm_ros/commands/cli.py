@@ -72,10 +72,18 @@ FORKING = ("run", "suite")
 """The commands that start node processes, from a zygote (:mod:`flexarm_ros.runs.forked`)."""
 
 
-def _prestart_zygote(argv: list[str]) -> None:
-    """Start the node zygote before the command's own imports, so that the two overlap,
-    when the command will start node processes."""
-    if _chosen(argv) in FORKING and not {"--in-process", "-h", "--help"} & set(argv):
+def _prepare_start_up(argv: list[str]) -> None:
+    """Before the command's own imports, for a command that runs a graph: start the node
+    zygote, so that the two overlap, when it will start node processes; in process, turn
+    the garbage collector off until the runner freezes the heap
+    (:func:`~flexarm_ros.ros.params.collect_later`)."""
+    if _chosen(argv) not in FORKING or {"-h", "--help"} & set(argv):
+        return
+    if "--in-process" in argv:
+        from flexarm_ros.ros.params import collect_later
+
+        collect_later()
+    else:
         from flexarm_ros.runs.forked import prestart
 
         prestart()
@@ -84,11 +92,7 @@ def _prestart_zygote(argv: list[str]) -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``flexarm``; return the exit status."""
     argv = list(sys.argv[1:] if argv is None else argv)
-    _prestart_zygote(argv)
-    if _chosen(argv) in FORKING and "--in-process" in argv:
-        from flexarm_ros.ros.params import collect_later
-
-        collect_later()     # the runner freezes the heap before it starts the nodes
+    _prepare_start_up(argv)
     args = build_parser(argv).parse_args(argv)
     try:
         return int(args._run(args))
