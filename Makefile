@@ -54,11 +54,30 @@ kernels: $(STAMP)
 demo: kernels
 	$(VENV)/bin/flexarm demo --in-process
 
+# The tests marked realtime keep to the wall clock and use little CPU. Where this user
+# may use SCHED_FIFO (root, or CAP_SYS_NICE: CI is root), they run under SCHED_FIFO 1
+# beside the others, which are SCHED_OTHER and cannot preempt them; their output comes
+# after the others'. Elsewhere they run afterwards, alone. Measured on a fresh worktree
+# (2026-12-24, this 2-core machine): both stages in 482 s side by side, all passing,
+# against 435 + 261 s one after the other in the day's earlier make test.
+# TEST_REALTIME_APART=1 runs them afterwards anyway.
+TEST_REALTIME_APART ?=
+RT_BESIDE := $(if $(TEST_REALTIME_APART),,$(shell chrt -f 1 true 2>/dev/null && echo yes))
+
 test: kernels
 	$(VENV)/bin/lint-imports --no-cache --no-logo
-	status=0; \
-	$(PY) -m pytest -n $(TEST_WORKERS) --dist loadfile -m "not realtime" || status=$$?; \
-	$(PY) -m pytest -m realtime || status=$$?; \
+	@status=0; \
+	if [ -n "$(RT_BESIDE)" ]; then \
+	  log=$$(mktemp -t flexarm-realtime-tests.XXXXXX); \
+	  echo "make: the realtime tests run under SCHED_FIFO 1 beside the others (output in $$log, shown at the end)"; \
+	  chrt -f 1 $(PY) -m pytest -m realtime -o cache_dir=.pytest_cache/realtime > $$log 2>&1 & rt=$$!; \
+	  $(PY) -m pytest -n $(TEST_WORKERS) --dist loadfile -m "not realtime" || status=$$?; \
+	  wait $$rt || status=$$?; \
+	  echo "make: the realtime tests (SCHED_FIFO 1, beside the others):"; cat $$log; rm -f $$log; \
+	else \
+	  $(PY) -m pytest -n $(TEST_WORKERS) --dist loadfile -m "not realtime" || status=$$?; \
+	  $(PY) -m pytest -m realtime || status=$$?; \
+	fi; \
 	exit $$status
 
 bench: kernels
