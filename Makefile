@@ -57,9 +57,9 @@ demo: kernels
 # The tests marked realtime keep to the wall clock and use little CPU. Where this user
 # may use SCHED_FIFO (root, or CAP_SYS_NICE: CI is root), they run under SCHED_FIFO 1
 # beside the others, which are SCHED_OTHER and cannot preempt them; their output comes
-# after the others'. Elsewhere they run afterwards, alone. Measured on a fresh worktree
-# (2026-12-24, this 2-core machine): both stages in 482 s side by side, all passing,
-# against 435 + 261 s one after the other in the day's earlier make test.
+# after the others'. Elsewhere they run afterwards, alone. Two fresh make test runs, one
+# after the other (2026-12-24, this 2-core machine, all passing): 6:12 with them beside
+# the others, 10:07 with TEST_REALTIME_APART=1.
 # TEST_REALTIME_APART=1 runs them afterwards anyway.
 TEST_REALTIME_APART ?=
 RT_BESIDE := $(if $(TEST_REALTIME_APART),,$(shell chrt -f 1 true 2>/dev/null && echo yes))
