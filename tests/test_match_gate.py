@@ -302,23 +302,26 @@ class _Logger:
 
 
 def test_the_ack_pacer_waits_every_nth_message_in_lockstep_only() -> None:
-    """Every 250th message (a quarter of the 1000-sample history) each writer waits up to
-    0.5 s for its readers; a wait that times out is said once; in realtime none waits."""
+    """Every 500th message (half of the 1000-sample history) each writer waits up to
+    1 s for its readers: a held reader has the writers wait 2 s in all before the
+    history would overwrite what it has not acknowledged. A wait that times out is said
+    once; in realtime none waits."""
     from types import SimpleNamespace
 
-    from flexarm_ros.ros.pacing import ACK_EVERY, AckPacer
+    from flexarm_ros.ros.pacing import ACK_EVERY, ACK_WAIT_S, AckPacer
 
-    assert ACK_EVERY == c.HISTORY_DEPTH // 4 == 250
+    assert ACK_EVERY == c.HISTORY_DEPTH // 2 == 500
+    assert c.HISTORY_DEPTH // ACK_EVERY * ACK_WAIT_S == 2.0
     log = _Logger()
     node = SimpleNamespace(get_logger=lambda: log)
     fine, held = _Writer(True), _Writer(False)
     pacer = AckPacer(node, [fine, held], enabled=True)
     for _ in range(3 * ACK_EVERY - 1):
         pacer.sent()
-    assert fine.waits == held.waits == [500_000_000] * 2
+    assert fine.waits == held.waits == [1_000_000_000] * 2
     pacer.sent()
     assert len(held.waits) == 3
-    assert len(log.lines) == 1 and "/t" in log.lines[0] and "0.5 s" in log.lines[0]
+    assert len(log.lines) == 1 and "/t" in log.lines[0] and "1 s" in log.lines[0]
     off = _Writer(True)
     realtime = AckPacer(node, [off], enabled=False)
     for _ in range(3 * ACK_EVERY):

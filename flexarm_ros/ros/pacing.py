@@ -22,12 +22,24 @@ from typing import Any
 
 from flexarm_ros.ros.contract import HISTORY_DEPTH
 
-ACK_EVERY = HISTORY_DEPTH // 4
-"""Messages a node sends between two waits for the readers' acknowledgements (a quarter of the
-history: three more waits before a held reader's oldest sample would be overwritten)."""
-ACK_WAIT_S = 0.5
-"""The longest one wait lasts [s]: four of them (2 s) before a writer that goes on
-overwrites what a held reader has not acknowledged."""
+ACK_EVERY = HISTORY_DEPTH // 2
+"""Messages a node sends between two waits for the readers' acknowledgements (half of the
+history: one more wait before a held reader's oldest sample would be overwritten).
+
+A wait lasts as long as the readers take to acknowledge the last message, about 5 ms
+here even when nothing is behind (Fast DDS readers answer a heartbeat after 5 ms, and the
+last message's heartbeat may be the next periodic one), and every node of a lockstep run
+waits at the same sample, so the whole loop stands meanwhile. Every 250 messages (a
+quarter of the history, until 2026-12-24) the waits cost a grouped run 14 % of its
+stepping: 10 s of ``pd_appf --grouped``, 8 rounds taking turns, median 3.90 s stepping
+every 250, 3.56 s every 500, 3.35 s with no wait at all; six processes, 20 s, 4 rounds,
+16.18 s against 14.93 s. Answering heartbeats at once instead (``heartbeatResponseDelay``
+0 or 1 ms) cut the waits to a fifth but slowed the run by 10-16 % (an acknowledgement
+for every heartbeat piggybacked on the data)."""
+ACK_WAIT_S = 1.0
+"""The longest one wait lasts [s]: two of them (2 s, as four of 0.5 s were every 250
+messages) before a writer that goes on overwrites what a held reader has not
+acknowledged."""
 
 
 class AckPacer:
@@ -48,7 +60,7 @@ class AckPacer:
 
     def sent(self) -> None:
         """One message went out; after every ``every`` of them, wait for the
-        acknowledgements (2.2 us a wait when all is acknowledged)."""
+        acknowledgements (2.2 us a wait when all is acknowledged, :data:`ACK_EVERY`)."""
         if not self._enabled:
             return
         self._left -= 1
