@@ -60,7 +60,8 @@ class AckPacer:
 
     def sent(self) -> None:
         """One message went out; after every ``every`` of them, wait for the
-        acknowledgements (2.2 us a wait when all is acknowledged, :data:`ACK_EVERY`)."""
+        acknowledgements (2.2 us when all is acknowledged; about 5 ms while the last
+        message is not yet, see :data:`ACK_EVERY`)."""
         if not self._enabled:
             return
         self._left -= 1
