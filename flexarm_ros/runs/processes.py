@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import os
 import signal
+import struct
 import sys
 import time
 from collections.abc import Callable, Mapping
@@ -162,21 +163,31 @@ def _run(p: Plan, request: RunRequest, domain_id: int, progress: Progress | None
     use_profile()       # the graph's discovery and heartbeat settings (graph_dds.xml)
     rclpy.init(context=ctx, domain_id=domain_id)
     monitor = Node("flexarm_orchestrator", context=ctx)
-    clock = [0.0]
+    reported = [0.0]
 
-    def follow_clock() -> None:
-        """Show progress from /clock: one more delivery per sample, to another process,
-        only for a display (a failure's simulated time comes from the bag afterwards).
-        Subscribed after the start, so that it neither counts as the recorder in
-        discovery nor as one of the subscribers the plant waits for."""
+    def follow_reports() -> None:
+        """Follow a lockstep run's progress, for the display only (a failure's simulated
+        time comes from the bag afterwards), in the nodes' ``/diagnostics``: each node
+        reports once a simulated second, stamped with its latest sample's time
+        (:mod:`flexarm_ros.ros.diagnostics`), so this process wakes a few times a
+        simulated second. It followed /clock until 2026-12-24, one more delivery per
+        sample to another process, and a terminal's run (the bar) took longer than the
+        same run with ``--json``: 10 s of ``pd_appf``, stepping 4.75 against 4.27 s
+        grouped and 7.82 against 5.90 s with six processes (medians of 5 and 4, taking
+        turns). Subscribed after the start, so that it counts in no discovery wait."""
         from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-        from flexarm_ros.ros.cdr import decode_clock
+        from flexarm_ros.ros.cdr import cdr_stamp_ns
+
+        def on_report(data: bytes) -> None:
+            try:
+                reported[0] = max(reported[0], cdr_stamp_ns(data) * 1e-9)
+            except struct.error:        # not a DiagnosticArray's header: not ours
+                pass
 
         monitor.create_subscription(
-            c.message_class(c.CLOCK_TOPIC.type_name), c.CLOCK_TOPIC.name,
-            lambda data: clock.__setitem__(0, decode_clock(data) * 1e-9),
-            QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT), raw=True)
+            c.message_class(c.DIAGNOSTICS.type_name), c.DIAGNOSTICS.name, on_report,
+            QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT), raw=True)
     from flexarm_ros.ros.spin import make_executor
 
     ex = make_executor(context=ctx)
@@ -235,8 +246,8 @@ def _run(p: Plan, request: RunRequest, domain_id: int, progress: Progress | None
             if request.realtime:         # the plant's samples go out from its start
                 wait_hearing(monitor, spin_once, p.nodes)
             call_service(monitor, spin_once, PLANT_START, client=clients[PLANT_START])
-            if progress is not None:
-                follow_clock()
+            if progress is not None and not request.realtime:
+                follow_reports()
             start = time.monotonic()
             plant = procs["plant_node"]
             while plant.poll() is None:
@@ -244,8 +255,8 @@ def _run(p: Plan, request: RunRequest, domain_id: int, progress: Progress | None
                 spin_poll(WATCH_POLL_S)
                 if request.realtime:
                     check_behind(time.monotonic() - start, p.duration_s)
-                if progress is not None:
-                    progress(clock[0])
+                if progress is not None:     # realtime: the plant keeps to the wall clock
+                    progress(time.monotonic() - start if request.realtime else reported[0])
             wall = time.monotonic() - start
             summary = read_summary(p.summary_file)
             if plant.returncode != 0:
