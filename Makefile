@@ -63,6 +63,8 @@ demo: kernels
 # TEST_REALTIME_APART=1 runs them afterwards anyway.
 TEST_REALTIME_APART ?=
 RT_BESIDE := $(if $(TEST_REALTIME_APART),,$(shell chrt -f 1 true 2>/dev/null && echo yes))
+TESTS_OTHER := $(PY) -m pytest -n $(TEST_WORKERS) --dist loadfile -m "not realtime"
+TESTS_REALTIME := $(PY) -m pytest -m realtime
 
 test: kernels
 	$(VENV)/bin/lint-imports --no-cache --no-logo
@@ -70,13 +72,13 @@ test: kernels
 	if [ -n "$(RT_BESIDE)" ]; then \
 	  log=$$(mktemp -t flexarm-realtime-tests.XXXXXX); \
 	  echo "make: the realtime tests run under SCHED_FIFO 1 beside the others (output in $$log, shown at the end)"; \
-	  chrt -f 1 $(PY) -m pytest -m realtime -o cache_dir=.pytest_cache/realtime > $$log 2>&1 & rt=$$!; \
-	  $(PY) -m pytest -n $(TEST_WORKERS) --dist loadfile -m "not realtime" || status=$$?; \
+	  chrt -f 1 $(TESTS_REALTIME) -o cache_dir=.pytest_cache/realtime > $$log 2>&1 & rt=$$!; \
+	  $(TESTS_OTHER) || status=$$?; \
 	  wait $$rt || status=$$?; \
 	  echo "make: the realtime tests (SCHED_FIFO 1, beside the others):"; cat $$log; rm -f $$log; \
 	else \
-	  $(PY) -m pytest -n $(TEST_WORKERS) --dist loadfile -m "not realtime" || status=$$?; \
-	  $(PY) -m pytest -m realtime || status=$$?; \
+	  $(TESTS_OTHER) || status=$$?; \
+	  $(TESTS_REALTIME) || status=$$?; \
 	fi; \
 	exit $$status
 

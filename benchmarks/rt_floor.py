@@ -239,6 +239,11 @@ def rt_floor(repeats: int = 3, rate: float = 1000.0, duration: float = 30.0) -> 
     for label, layout, grouped in (("grouped", GROUPED, True),
                                    ("six processes", SIX, False)):
         sched = realtime_scheduling(graph.FIFO, grouped)
+        what = {"bare": "bare: callbacks that only pass the sample on"
+                        + (" (two processes)" if grouped else ""),
+                "graph": f"the graph (`{graph.SCENARIO}`"
+                         + (f"; the estimator and the recorder in a third process, at "
+                            f"{sched['rls_node']['rt_priority']})" if grouped else ")")}
         got: dict[str, list[tuple[float, dict[str, float], float]]] = {"bare": [],
                                                                           "graph": []}
         for _ in range(repeats):
@@ -248,20 +253,14 @@ def rt_floor(repeats: int = 3, rate: float = 1000.0, duration: float = 30.0) -> 
                                 _stolen(before)))
             before = _cpu_times()
             r = graph._run(duration, in_process=False, realtime=True, rate=rate,
-                           grouped=grouped,
-                           scheduling=sched)
+                           grouped=grouped, scheduling=sched)
             got["graph"].append((r.deadline_misses / max(1, r.steps), r.round_trip_us,
                                  _stolen(before)))
         for kind, runs in got.items():
             shares = " / ".join(f"{m * 100:.3f} % ({st * 100:.1f} %)" for m, _, st in runs)
             q = " | ".join(f"{median(t.get(k, float('nan')) for _, t, _ in runs):.0f}"
                            for k in ("p50", "p99", "p99.9", "max"))
-            what = ("bare: callbacks that only pass the sample on"
-                    + (" (two processes)" if grouped else "") if kind == "bare"
-                    else f"the graph (`{graph.SCENARIO}`"
-                    + ("; the estimator and the recorder in a third process, at "
-                       f"{sched['rls_node']['rt_priority']})" if grouped else ")"))
-            rows.append(f"| {label} | {what} | {shares} | {q} |")
+            rows.append(f"| {label} | {what[kind]} | {shares} | {q} |")
     return [f"## The realtime floor ({rate:g} Hz, SCHED_FIFO {PRIORITY} + mlockall)", "",
             f"{repeats} runs of {duration:g} s each, the bare graph and the graph taking "
             "turns; the misses of every run, with the share of the machine's CPU time "

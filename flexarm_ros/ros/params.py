@@ -181,6 +181,11 @@ def field_values(obj: Any) -> dict[str, Any]:
     return {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj)}
 
 
+_DEFERRED = False
+"""Whether :func:`collect_later` turned the collector off (and :func:`freeze_heap` is to
+turn it on)."""
+
+
 def freeze_heap() -> None:
     """Move everything the imports allocated (numpy, scipy, numba, rclpy) out of the
     garbage collector's reach, so that a full collection during a run scans only what
@@ -199,11 +204,6 @@ def freeze_heap() -> None:
     if _DEFERRED:
         _DEFERRED = False
         gc.enable()
-
-
-_DEFERRED = False
-"""Whether :func:`collect_later` turned the collector off (and :func:`freeze_heap` is to
-turn it on)."""
 
 
 def collect_later() -> None:
