@@ -148,8 +148,12 @@ def _end_leftovers(when: str, keep: set[int] = frozenset()) -> None:
 @pytest.fixture(autouse=True)
 def no_process_left_by_the_test() -> Iterator[None]:
     """What a test started has ended with it (the next test, a realtime one above all,
-    must not share the machine with it); the zygote of this process's runs serves on."""
+    must not share the machine with it); the zygote of this process's runs serves on.
+    Nodes the test left alive on a context it shut down are destroyed: they would keep
+    their endpoints on a domain that a later run leases (``rosutil.destroy_nodes``)."""
     yield
+    if (rosutil := sys.modules.get("rosutil")) is not None:
+        rosutil.destroy_nodes()
     _end_leftovers("the test left running", keep=shared_pids())
 
 

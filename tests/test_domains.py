@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -76,3 +77,48 @@ def test_a_killed_nodes_shared_memory_ports_go_and_live_ones_stay() -> None:
         assert remove_dead_ports(domain, shm) == 2
     finally:
         shutil.rmtree(shm, ignore_errors=True)
+
+
+@pytest.mark.timeout(60)
+def test_a_domain_handed_back_carries_no_node_of_its_holder() -> None:
+    """A node that a test leaves alive on a ``ros_context`` (here still referenced) is
+    destroyed before the domain is handed back: a participant on that domain sees its
+    transient-local writer while the context is open, and not after."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.node import Node
+    from rosutil import ros_context
+    from sensor_msgs.msg import JointState
+
+    from flexarm_ros.ros import contract as c
+
+    topic = c.HUB_STATE.name
+
+    def writers(looker: Node) -> list[str]:
+        return sorted(i.node_name for i in looker.get_publishers_info_by_topic(topic))
+
+    def wait_for(looker: Node, want: list[str]) -> list[str]:
+        deadline = time.monotonic() + 10.0
+        while (seen := writers(looker)) != want and time.monotonic() < deadline:
+            time.sleep(0.05)
+        return seen
+
+    observer = Context()
+    with ros_context() as (ctx, domain):
+        left = Node("left_behind", context=ctx)
+        pub = left.create_publisher(JointState, topic, c.qos_profile(c.SENSOR))
+        pub.publish(JointState())
+        rclpy.init(context=observer, domain_id=domain)
+        looker = Node("looker", context=observer)
+        try:
+            assert wait_for(looker, ["left_behind"]) == ["left_behind"]
+        except BaseException:
+            looker.destroy_node()
+            observer.try_shutdown()
+            raise
+    try:
+        assert left is not None                  # still referenced here
+        assert wait_for(looker, []) == []
+    finally:
+        looker.destroy_node()
+        observer.try_shutdown()
