@@ -11,7 +11,8 @@ PREFIX_SHARE := $(VENV)/share
 export AMENT_PREFIX_PATH := $(CURDIR)/$(VENV)
 # pytest-xdist workers for make test: one per core, at most 4 (the graph tests start
 # several processes each); TEST_WORKERS=0 runs them in this process. A test file stays on one worker
-# (--dist loadfile), so that a module fixture runs once.
+# (--dist loadfile), so that a module fixture runs once; --no-loadscope-reorder keeps the
+# order tests/conftest.py collects them in, the longest modules first (LONGEST_FIRST).
 TEST_WORKERS ?= $(shell $(PYTHON) -c "import os; print(min(4, len(os.sched_getaffinity(0))))")
 
 .PHONY: demo test bench lint setup kernels clean
@@ -63,7 +64,7 @@ demo: kernels
 # TEST_REALTIME_APART=1 runs them afterwards anyway.
 TEST_REALTIME_APART ?=
 RT_BESIDE := $(if $(TEST_REALTIME_APART),,$(shell chrt -f 1 true 2>/dev/null && echo yes))
-TESTS_OTHER := $(PY) -m pytest -n $(TEST_WORKERS) --dist loadfile -m "not realtime"
+TESTS_OTHER := $(PY) -m pytest -n $(TEST_WORKERS) --dist loadfile --no-loadscope-reorder -m "not realtime"
 TESTS_REALTIME := $(PY) -m pytest -m realtime
 
 test: kernels

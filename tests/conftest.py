@@ -167,6 +167,26 @@ def no_process_left_behind() -> Iterator[None]:
     _end_leftovers("a test started outlived the session")
 
 
+LONGEST_FIRST = ("test_paper_claims.py", "test_sweep.py", "test_estimation.py",
+                 "test_faults.py", "test_identify.py", "test_graph.py", "test_replay.py")
+"""The modules that take longest, longest first (their seconds in a ``make test``,
+2026-12-24: 155, 105, 110, 50, 48, 44, 30; the next takes 19).
+
+pytest-xdist (``--dist loadfile``) gives a worker the next module when it has two tests
+left, so the order of the modules is the order the workers take them. Its own order (most
+tests first, which ``make test`` turns off with ``--no-loadscope-reorder``) put
+``test_paper_claims.py``, 8 tests behind a 155 s fixture, 275 s into the run, and the
+other worker ran out of work before it ended. The long ones first, the short ones fill
+in at the end."""
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Put the modules of :data:`LONGEST_FIRST` first, in its order; the others follow in
+    their own order, and every module's tests keep theirs."""
+    rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
+
+
 def pytest_sessionfinish(session: pytest.Session) -> None:
     """Remove the Fast DDS shared-memory segments that dead processes left in /dev/shm.
 
