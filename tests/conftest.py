@@ -48,10 +48,44 @@ MARK = "FLEXARM_TEST_SESSION"
 
 
 def pytest_configure(config: pytest.Config) -> None:
-    """Mark this process (each pytest-xdist worker has its own mark), and give the
-    processes the tests start the Ctrl-C of a terminal (:func:`_take_ctrl_c`)."""
+    """Mark this process (each pytest-xdist worker has its own mark), give the
+    processes the tests start the Ctrl-C of a terminal (:func:`_take_ctrl_c`), and
+    under SCHED_FIFO watch the senders of the participants made here
+    (:func:`_watch_senders`)."""
     os.environ[MARK] = f"{os.getpid()}-{uuid.uuid4().hex}"
     _take_ctrl_c()
+    _watch_senders()
+
+
+SENDER_WATCH_S = 0.02
+"""How often :func:`_watch_senders` looks for new Fast DDS sender threads [s]."""
+
+
+def _watch_senders() -> None:
+    """In a session under SCHED_FIFO (``make test`` runs the realtime tests under
+    ``chrt -f 1``), put the Fast DDS sender thread of every participant the tests make in
+    this process under SCHED_RR, every :data:`SENDER_WATCH_S`, from a thread one priority
+    above the tests'. The nodes' processes do it themselves
+    (:mod:`flexarm_ros.ros.threads`); the tests' own contexts (``ros_context``, the
+    intruders, the orchestrator of a run made here) have no such hook. Without it two
+    senders of this process once spun for 5 minutes on both CPUs, and the machine waited."""
+    import threading
+
+    from flexarm_ros.ros.threads import senders_round_robin
+
+    if os.sched_getscheduler(0) != os.SCHED_FIFO:
+        return
+    above = os.sched_param(min(os.sched_getparam(0).sched_priority + 1,
+                               os.sched_get_priority_max(os.SCHED_FIFO)))
+
+    def watch() -> None:
+        with contextlib.suppress(OSError):
+            os.sched_setscheduler(threading.get_native_id(), os.SCHED_FIFO, above)
+        while True:
+            senders_round_robin()
+            time.sleep(SENDER_WATCH_S)
+
+    threading.Thread(target=watch, name="senders-rr", daemon=True).start()
 
 
 def _take_ctrl_c() -> None:

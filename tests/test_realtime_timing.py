@@ -95,7 +95,7 @@ def test_scheduling_applies_to_every_thread_or_says_why_not() -> None:
 
 
 _WITH_NODE = """
-import json, os
+import json, os, sys
 import rclpy
 from rclpy.context import Context
 from rclpy.node import Node
@@ -105,7 +105,7 @@ lease = allocate_domain()
 ctx = Context()
 rclpy.init(context=ctx, domain_id=lease.domain_id)
 node = Node("scheduled", context=ctx)
-said = apply_scheduling(SchedulingParams(rt_priority=7))
+said = apply_scheduling(SchedulingParams(rt_priority=int(sys.argv[1])))
 threads = {}
 for t in os.listdir("/proc/self/task"):
     with open(f"/proc/self/task/{t}/comm") as f:
@@ -125,8 +125,8 @@ def test_fast_dds_sender_thread_goes_round_robin_at_the_same_priority() -> None:
     own threads, goes under SCHED_RR at that priority; and the node says so."""
     env = {**os.environ, "PYTHONPATH": os.getcwd(),
            "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
-    out = subprocess.run([sys.executable, "-c", _WITH_NODE], capture_output=True, text=True,
-                         timeout=60, env=env)
+    out = subprocess.run([sys.executable, "-c", _WITH_NODE, "7"], capture_output=True,
+                         text=True, timeout=60, env=env)
     assert out.returncode == 0, out.stderr[-2000:]
     result = json.loads(out.stdout.splitlines()[-1])
     threads = {n: tuple(p) for n, p in result["threads"].items()}
@@ -137,6 +137,33 @@ def test_fast_dds_sender_thread_goes_round_robin_at_the_same_priority() -> None:
     names = ", ".join(sorted(n.split("/")[0] for n in senders))
     assert result["said"] == [f"SCHED_FIFO priority 7 ({names}, Fast DDS's sender, "
                               "SCHED_RR)"], result
+
+
+@pytest.mark.skipif(subprocess.run(["chrt", "-f", "1", "true"], capture_output=True
+                                    ).returncode != 0, reason="SCHED_FIFO not allowed here")
+def test_an_inherited_sched_fifo_puts_the_sender_round_robin_too() -> None:
+    """A node started under ``chrt -f 5`` with ``rt_priority`` 0 keeps the FIFO it
+    inherited, but its Fast DDS sender goes under SCHED_RR at 5, as with its own
+    ``rt_priority``, and it says so; under the normal scheduler nothing changes."""
+    env = {**os.environ, "PYTHONPATH": os.getcwd(),
+           "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    results = []
+    for chrt in (["chrt", "-f", "5"], ["chrt", "-o", "0"]):
+        out = subprocess.run([*chrt, sys.executable, "-c", _WITH_NODE, "0"],
+                             capture_output=True, text=True, timeout=60, env=env)
+        assert out.returncode == 0, out.stderr[-2000:]
+        results.append(json.loads(out.stdout.splitlines()[-1]))
+    inherited, normal = results
+    threads = {n: tuple(p) for n, p in inherited["threads"].items()}
+    senders = {n: p for n, p in threads.items() if n.startswith("dds.asyn.")}
+    others = {n: p for n, p in threads.items() if n not in senders}
+    assert senders and set(senders.values()) == {(os.SCHED_RR, 5)}, inherited
+    assert len(others) >= 5 and set(others.values()) == {(os.SCHED_FIFO, 5)}, inherited
+    names = ", ".join(sorted(n.split("/")[0] for n in senders))
+    assert inherited["said"] == [f"SCHED_FIFO priority 5, inherited ({names}, Fast DDS's "
+                                 "sender, SCHED_RR)"], inherited
+    assert normal["said"] == [], normal
+    assert {tuple(p) for p in normal["threads"].values()} == {(os.SCHED_OTHER, 0)}, normal
 
 
 def test_a_ticks_lateness_is_on_the_grid_of_the_earliest_tick(
@@ -196,3 +223,37 @@ def test_the_summary_passes_over_the_ticks_a_fixed_number_of_times() -> None:
     run.finish()
     assert len(ticks) == 200 and run.summary.tick_late_us["max"] >= 0.0
     assert ticks.passes <= 3, f"{ticks.passes} passes over 200 ticks"
+
+
+@pytest.mark.realtime
+@pytest.mark.timeout(60)
+def test_a_participant_made_in_a_sched_fifo_test_session_has_a_round_robin_sender() -> None:
+    """``make test`` runs this session under ``chrt -f 1``: a participant a test makes
+    here gets its Fast DDS sender under SCHED_RR within a fraction of a second
+    (``conftest._watch_senders``). Skipped in a session under the normal scheduler."""
+    import time
+
+    from conftest import SENDER_WATCH_S
+    from rclpy.node import Node
+    from rosutil import ros_context
+
+    from flexarm_ros.ros.threads import SENDER_THREAD, each_thread, thread_name
+
+    if os.sched_getscheduler(0) != os.SCHED_FIFO:
+        pytest.skip("this session is not under SCHED_FIFO")
+
+    def senders() -> dict[int, int]:
+        found: dict[int, int] = {}
+        each_thread(lambda tid: found.update({tid: os.sched_getscheduler(tid)})
+                    if thread_name(tid).startswith(SENDER_THREAD) else None)
+        return found
+
+    before = set(senders())
+    with ros_context() as (ctx, _):
+        node = Node("watched", context=ctx)
+        deadline = time.monotonic() + 50 * SENDER_WATCH_S
+        while (not (new := {t: p for t, p in senders().items() if t not in before})
+               or set(new.values()) != {os.SCHED_RR}) and time.monotonic() < deadline:
+            time.sleep(SENDER_WATCH_S)
+        node.destroy_node()
+    assert new and set(new.values()) == {os.SCHED_RR}, new

@@ -8,17 +8,19 @@ process runs on as it was.
 
 Fast DDS's sender thread (``dds.asyn.*``, one per participant: it resends what
 reliable readers missed, and a late joiner's history) goes under ``SCHED_RR`` at the
-same priority. In Fast DDS 2.14 it waits for a writer that is removing a sample from its
-history by spinning (``FlowControllerImpl::run``), and under ``SCHED_FIFO`` a spinning
-thread gives its CPU to no thread of its own priority. Seen once here (1 kHz, six
-processes): the plant's sender had taken 78 s of CPU in the run's first 88 s, py-spy
-found the plant's own thread waiting in such a removal, and the plant fell behind the
-wall clock. Round-robin behaves as FIFO while the thread sleeps and wakes, but cuts a
-spin at the end of its time slice (``sched_rr_timeslice_ms``, 100 ms here), when the
-thread it waits for gets the CPU. One priority below the rest, or under the normal
-scheduler, the sender cost missed deadlines in side-by-side runs (the figures are in
-``benchmarks/results.md``, "Realtime mode"), presumably as its resends waited and a
-reliable reader hands on no later sample before a missing one.
+same priority (:mod:`flexarm_ros.ros.threads`), and so it does in a process that
+inherited ``SCHED_FIFO`` (``chrt -f N ros2 run ...``) with ``rt_priority`` 0. In Fast
+DDS 2.14 it waits for a writer that is removing a sample from its history by spinning
+(``FlowControllerImpl::run``), and under ``SCHED_FIFO`` a spinning thread gives its CPU
+to no thread of its own priority. Seen once here (1 kHz, six processes): the plant's
+sender had taken 78 s of CPU in the run's first 88 s, py-spy found the plant's own
+thread waiting in such a removal, and the plant fell behind the wall clock. Round-robin
+behaves as FIFO while the thread sleeps and wakes, but cuts a spin at the end of its
+time slice (``sched_rr_timeslice_ms``, 100 ms here), when the thread it waits for gets
+the CPU. One priority below the rest, or under the normal scheduler, the sender cost
+missed deadlines in side-by-side runs (the figures are in ``benchmarks/results.md``,
+"Realtime mode"), presumably as its resends waited and a reliable reader hands on no
+later sample before a missing one.
 
 What each setting was worth at 250-1000 Hz is in ``benchmarks/results.md`` ("Realtime
 mode").
@@ -30,13 +32,12 @@ import ctypes
 import ctypes.util
 import dataclasses
 import os
-import threading
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 from flexarm_ros.model.schema import ConfigError, spec_default
 from flexarm_ros.ros.params import declare
+from flexarm_ros.ros.threads import SENDER_THREAD, each_thread, senders_round_robin, thread_name
 
 _MCL_CURRENT, _MCL_FUTURE = 1, 2
 
@@ -83,32 +84,6 @@ def check_cpus(cpus: str, available: set[int] | None = None,
     return out
 
 
-def _each_thread(apply: Callable[[int], None]) -> None:
-    """``apply(tid)`` for every thread of this process (one that has just ended is
-    skipped)."""
-    try:
-        tids = [int(t) for t in os.listdir("/proc/self/task")]
-    except OSError:
-        tids = [threading.get_native_id()]
-    for tid in tids:
-        try:
-            apply(tid)
-        except ProcessLookupError:
-            pass
-
-
-SENDER_THREAD = "dds.asyn."
-"""Name prefix of Fast DDS's asynchronous sender threads, put under SCHED_RR."""
-
-
-def _thread_name(tid: int) -> str:
-    try:
-        with open(f"/proc/self/task/{tid}/comm") as f:
-            return f.read().strip()
-    except OSError:
-        return ""
-
-
 def apply_scheduling(p: SchedulingParams) -> list[str]:
     """Apply ``p`` to every thread of this process (threads made later inherit it).
     Returns one line per setting: what holds now, or why it does not."""
@@ -116,7 +91,7 @@ def apply_scheduling(p: SchedulingParams) -> list[str]:
     if p.cpus:
         cpus = check_cpus(p.cpus)
         try:
-            _each_thread(lambda tid: os.sched_setaffinity(tid, cpus))
+            each_thread(lambda tid: os.sched_setaffinity(tid, cpus))
             said.append(f"on CPUs {sorted(cpus)}")
         except OSError as exc:
             said.append(f"CPU affinity refused ({exc.strerror}): on any CPU")
@@ -132,18 +107,23 @@ def apply_scheduling(p: SchedulingParams) -> list[str]:
 
         def realtime(tid: int) -> None:
             policy = os.SCHED_FIFO
-            if (name := _thread_name(tid)).startswith(SENDER_THREAD):
+            if (name := thread_name(tid)).startswith(SENDER_THREAD):
                 senders.append(name)
                 policy = os.SCHED_RR
             os.sched_setscheduler(tid, policy, os.sched_param(p.rt_priority))
         try:
-            _each_thread(realtime)
+            each_thread(realtime)
             said.append(f"SCHED_FIFO priority {p.rt_priority}" + (
                 f" ({', '.join(sorted(senders))}, Fast DDS's sender, SCHED_RR)"
                 if senders else ""))
         except OSError as exc:
             said.append(f"SCHED_FIFO refused ({exc.strerror}; it needs root or "
                         "CAP_SYS_NICE and an rtprio limit): the normal scheduler")
+    elif os.sched_getscheduler(0) == os.SCHED_FIFO:     # inherited (chrt -f N ...)
+        senders = senders_round_robin()
+        said.append(f"SCHED_FIFO priority {os.sched_getparam(0).sched_priority}, inherited"
+                    + (f" ({', '.join(senders)}, Fast DDS's sender, SCHED_RR)"
+                       if senders else ""))
     return said
 
 
