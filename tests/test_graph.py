@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -248,7 +249,12 @@ def test_realtime_run_reports_deadline_misses(tmp_path: Path) -> None:
     for node in ("plant_node", "pd_node"):   # as root here: both under SCHED_FIFO
         assert "scheduling: memory locked; SCHED_FIFO priority 10" in (
             logs / f"{node}.log").read_text()
-    assert "scheduling" not in (logs / "shaper_node.log").read_text()
+    shaper = (logs / "shaper_node.log").read_text()
+    if os.sched_getscheduler(0) == os.SCHED_FIFO:    # make test: this session's, inherited
+        assert (f"scheduling: SCHED_FIFO priority {os.sched_getparam(0).sched_priority}, "
+                "inherited (dds.asyn.") in shaper, shaper
+    else:
+        assert "scheduling" not in shaper, shaper
 
 
 @pytest.mark.timeout(300)
