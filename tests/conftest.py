@@ -209,9 +209,9 @@ LONGEST_FIRST = ("test_paper_claims.py", "test_sweep.py", "test_estimation.py",
 pytest-xdist (``--dist loadfile``) gives a worker the next module when it has two tests
 left, so the order of the modules is the order the workers take them. Its own order (most
 tests first, which ``make test`` turns off with ``--no-loadscope-reorder``) put
-``test_paper_claims.py``, 8 tests behind a 155 s fixture, 275 s into the run, and the
-other worker ran out of work before it ended. The long ones first, the short ones fill
-in at the end."""
+``test_paper_claims.py``, 8 tests behind a 155 s fixture, 234-275 s into the run (three
+runs), and the other worker ran out of work 18-26 s before it ended. The long ones
+first, the short ones fill in at the end."""
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
