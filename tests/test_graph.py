@@ -251,9 +251,8 @@ def test_realtime_run_reports_deadline_misses(tmp_path: Path) -> None:
             logs / f"{node}.log").read_text()
     shaper = (logs / "shaper_node.log").read_text()
     if os.sched_getscheduler(0) == os.SCHED_FIFO:    # make test: this session's, inherited
-        # (naming the sender when it exists by then; run_nodes moves it in any case)
         assert (f"scheduling: SCHED_FIFO priority {os.sched_getparam(0).sched_priority}, "
-                "inherited") in shaper, shaper
+                "inherited (dds.asyn.") in shaper, shaper
     else:
         assert "scheduling" not in shaper, shaper
 

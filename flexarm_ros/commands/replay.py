@@ -52,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
     from flexarm_ros.bag.repair import damage_warning
     from flexarm_ros.ros.dds_profile import use_fast_acknowledgements
     from flexarm_ros.ros.spin import executor_for
-    from flexarm_ros.ros.threads import senders_round_robin
+    from flexarm_ros.ros.threads import SETTLE_S, senders_round_robin
 
     try:
         if (warning := damage_warning(args.bag)) is not None:
@@ -62,7 +62,7 @@ def run(args: argparse.Namespace) -> int:
     use_fast_acknowledgements()
     rclpy.init()
     node = Node("flexarm_replay")
-    senders_round_robin()       # under an inherited SCHED_FIFO (flexarm_ros.ros.threads)
+    senders_round_robin(SETTLE_S)   # under an inherited SCHED_FIFO (ros/threads.py)
     bars: list[tqdm] = []       # made at the first progress report: none for a bad bag
 
     def progress(done: int, total: int | None) -> None:

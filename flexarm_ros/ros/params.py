@@ -32,7 +32,7 @@ from flexarm_ros.model.schema import (
 )
 from flexarm_ros.ros import interrupt
 from flexarm_ros.ros.dds_profile import use_profile
-from flexarm_ros.ros.threads import senders_round_robin
+from flexarm_ros.ros.threads import SETTLE_S, senders_round_robin
 
 T = TypeVar("T")
 
@@ -274,7 +274,7 @@ def run_nodes(name: str, make: Callable[[], list[Any]],
             raise _StartInterruptedError
         freeze_heap()
         nodes = make()
-        senders_round_robin()       # under an inherited SCHED_FIFO (flexarm_ros.ros.threads)
+        senders_round_robin(SETTLE_S)   # under a realtime policy (flexarm_ros.ros.threads)
         for node in nodes:
             refuse_unknown(node)
         status = int(spin(nodes) or 0)

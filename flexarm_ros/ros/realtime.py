@@ -37,7 +37,13 @@ from typing import Any
 
 from flexarm_ros.model.schema import ConfigError, spec_default
 from flexarm_ros.ros.params import declare
-from flexarm_ros.ros.threads import SENDER_THREAD, each_thread, senders_round_robin, thread_name
+from flexarm_ros.ros.threads import (
+    SENDER_THREAD,
+    SETTLE_S,
+    each_thread,
+    senders_round_robin,
+    thread_name,
+)
 
 _MCL_CURRENT, _MCL_FUTURE = 1, 2
 
@@ -120,7 +126,7 @@ def apply_scheduling(p: SchedulingParams) -> list[str]:
             said.append(f"SCHED_FIFO refused ({exc.strerror}; it needs root or "
                         "CAP_SYS_NICE and an rtprio limit): the normal scheduler")
     elif os.sched_getscheduler(0) == os.SCHED_FIFO:     # inherited (chrt -f N ...)
-        senders = senders_round_robin()
+        senders = senders_round_robin(SETTLE_S)
         said.append(f"SCHED_FIFO priority {os.sched_getparam(0).sched_priority}, inherited"
                     + (f" ({', '.join(senders)}, Fast DDS's sender, SCHED_RR)"
                        if senders else ""))

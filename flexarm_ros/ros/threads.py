@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import os
 import threading
+import time
 from collections.abc import Callable
 
 SENDER_THREAD = "dds.asyn."
@@ -46,21 +47,41 @@ def thread_name(tid: int) -> str:
         return ""
 
 
-def senders_round_robin() -> list[str]:
+SETTLE_S = 0.1
+"""How long :func:`senders_round_robin` waits at most for a new sender to be named [s]."""
+
+
+def senders_round_robin(settle_s: float = 0.0) -> list[str]:
     """Put this process's Fast DDS sender threads that run under ``SCHED_FIFO`` under
     ``SCHED_RR`` at the same priority; return their names (none under the normal
     scheduler, or where the kernel refuses). Call it once a participant has its first
-    node: a sender made later starts under the policy of the thread that made it."""
+    node: a sender made later starts under the policy of the thread that made it.
+
+    A thread Fast DDS has just made carries its creator's name until it first runs and
+    names itself, and under ``SCHED_FIFO`` it runs only once the creator blocks: right
+    after a node was made, the sender of zygote-forked nodes was often not yet called
+    ``dds.asyn.*``. With ``settle_s`` a process under a realtime policy sleeps a
+    millisecond at a time, up to that long, until it sees a sender (moved now or
+    before)."""
+    if os.sched_getscheduler(0) not in (os.SCHED_FIFO, os.SCHED_RR):
+        return []
     moved: list[str] = []
+    seen = [False]
 
     def round_robin(tid: int) -> None:
         if not (name := thread_name(tid)).startswith(SENDER_THREAD):
             return
+        seen[0] = True
         if os.sched_getscheduler(tid) == os.SCHED_FIFO:
             os.sched_setscheduler(tid, os.SCHED_RR, os.sched_getparam(tid))
             moved.append(name)
-    try:
-        each_thread(round_robin)
-    except OSError:         # not permitted: the spin stays possible, as before
-        pass
+    deadline = time.monotonic() + settle_s
+    while True:
+        try:
+            each_thread(round_robin)
+        except OSError:     # not permitted: the spin stays possible, as before
+            break
+        if seen[0] or time.monotonic() >= deadline:
+            break
+        time.sleep(0.001)
     return sorted(moved)

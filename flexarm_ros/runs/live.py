@@ -24,7 +24,7 @@ from flexarm_ros.model.schema import ConfigError
 from flexarm_ros.ros import contract as c
 from flexarm_ros.ros.cdr import cdr_stamp_ns
 from flexarm_ros.ros.dds_profile import use_profile
-from flexarm_ros.ros.threads import senders_round_robin
+from flexarm_ros.ros.threads import SETTLE_S, senders_round_robin
 
 
 class LiveView:
@@ -63,7 +63,7 @@ class LiveView:
         use_profile()
         rclpy.init(context=self._ctx, domain_id=self.domain_id)
         self._node = Node("flexarm_live", context=self._ctx)
-        senders_round_robin()   # under an inherited SCHED_FIFO (flexarm_ros.ros.threads)
+        senders_round_robin(SETTLE_S)   # under an inherited SCHED_FIFO (ros/threads.py)
         for topic in c.TOPICS:
             channel = foxglove.Channel(
                 topic.name, message_encoding="cdr", context=self._fox,

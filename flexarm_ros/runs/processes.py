@@ -25,7 +25,7 @@ from flexarm_ros.model.plant_io import PlantSummary
 from flexarm_ros.ros import contract as c
 from flexarm_ros.ros import interrupt
 from flexarm_ros.ros.dds_profile import use_profile
-from flexarm_ros.ros.threads import senders_round_robin
+from flexarm_ros.ros.threads import SETTLE_S, senders_round_robin
 from flexarm_ros.runs.external import ExternalReport, ExternalWatch
 from flexarm_ros.runs.forked import Launcher, ZygoteError
 from flexarm_ros.runs.graph import CONTAINABLE, SOFT_NODES, NodeSpec, params_file, soft_apart
@@ -164,7 +164,7 @@ def _run(p: Plan, request: RunRequest, domain_id: int, progress: Progress | None
     use_profile()       # the graph's discovery and heartbeat settings (graph_dds.xml)
     rclpy.init(context=ctx, domain_id=domain_id)
     monitor = Node("flexarm_orchestrator", context=ctx)
-    senders_round_robin()       # under an inherited SCHED_FIFO (flexarm_ros.ros.threads)
+    senders_round_robin(SETTLE_S)   # under an inherited SCHED_FIFO (flexarm_ros.ros.threads)
     reported = [0.0]
 
     def follow_reports() -> None:
