@@ -118,6 +118,15 @@ lease.release()
 """
 
 
+def _senders_and_others(result: dict) -> tuple[dict, dict, str]:
+    """The (policy, priority) of the Fast DDS senders and of the other threads that
+    :data:`_WITH_NODE` printed, and the senders' names as the scheduling line gives them."""
+    threads = {n: tuple(p) for n, p in result["threads"].items()}
+    senders = {n: p for n, p in threads.items() if n.startswith("dds.asyn.")}
+    others = {n: p for n, p in threads.items() if n not in senders}
+    return senders, others, ", ".join(sorted(n.split("/")[0] for n in senders))
+
+
 @pytest.mark.skipif(os.geteuid() != 0, reason="needs root (CI and this machine are)")
 def test_fast_dds_sender_thread_goes_round_robin_at_the_same_priority() -> None:
     """Every thread of a node's process goes under SCHED_FIFO at ``rt_priority``, but
@@ -129,12 +138,9 @@ def test_fast_dds_sender_thread_goes_round_robin_at_the_same_priority() -> None:
                          text=True, timeout=60, env=env)
     assert out.returncode == 0, out.stderr[-2000:]
     result = json.loads(out.stdout.splitlines()[-1])
-    threads = {n: tuple(p) for n, p in result["threads"].items()}
-    senders = {n: p for n, p in threads.items() if n.startswith("dds.asyn.")}
-    others = {n: p for n, p in threads.items() if n not in senders}
+    senders, others, names = _senders_and_others(result)
     assert senders and set(senders.values()) == {(os.SCHED_RR, 7)}, result
     assert len(others) >= 5 and set(others.values()) == {(os.SCHED_FIFO, 7)}, result
-    names = ", ".join(sorted(n.split("/")[0] for n in senders))
     assert result["said"] == [f"SCHED_FIFO priority 7 ({names}, Fast DDS's sender, "
                               "SCHED_RR)"], result
 
@@ -154,12 +160,9 @@ def test_an_inherited_sched_fifo_puts_the_sender_round_robin_too() -> None:
         assert out.returncode == 0, out.stderr[-2000:]
         results.append(json.loads(out.stdout.splitlines()[-1]))
     inherited, normal = results
-    threads = {n: tuple(p) for n, p in inherited["threads"].items()}
-    senders = {n: p for n, p in threads.items() if n.startswith("dds.asyn.")}
-    others = {n: p for n, p in threads.items() if n not in senders}
+    senders, others, names = _senders_and_others(inherited)
     assert senders and set(senders.values()) == {(os.SCHED_RR, 5)}, inherited
     assert len(others) >= 5 and set(others.values()) == {(os.SCHED_FIFO, 5)}, inherited
-    names = ", ".join(sorted(n.split("/")[0] for n in senders))
     assert inherited["said"] == [f"SCHED_FIFO priority 5, inherited ({names}, Fast DDS's "
                                  "sender, SCHED_RR)"], inherited
     assert normal["said"] == [], normal

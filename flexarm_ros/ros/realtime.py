@@ -37,13 +37,7 @@ from typing import Any
 
 from flexarm_ros.model.schema import ConfigError, spec_default
 from flexarm_ros.ros.params import declare
-from flexarm_ros.ros.threads import (
-    SENDER_THREAD,
-    SETTLE_S,
-    each_thread,
-    senders_round_robin,
-    thread_name,
-)
+from flexarm_ros.ros.threads import SETTLE_S, each_thread, senders_round_robin
 
 _MCL_CURRENT, _MCL_FUTURE = 1, 2
 
@@ -109,28 +103,23 @@ def apply_scheduling(p: SchedulingParams) -> list[str]:
             said.append(f"mlockall refused ({os.strerror(ctypes.get_errno())}): memory "
                         "may page")
     if p.rt_priority:
-        senders: list[str] = []
-
-        def realtime(tid: int) -> None:
-            policy = os.SCHED_FIFO
-            if (name := thread_name(tid)).startswith(SENDER_THREAD):
-                senders.append(name)
-                policy = os.SCHED_RR
-            os.sched_setscheduler(tid, policy, os.sched_param(p.rt_priority))
         try:
-            each_thread(realtime)
-            said.append(f"SCHED_FIFO priority {p.rt_priority}" + (
-                f" ({', '.join(sorted(senders))}, Fast DDS's sender, SCHED_RR)"
-                if senders else ""))
+            each_thread(lambda tid: os.sched_setscheduler(tid, os.SCHED_FIFO,
+                                                          os.sched_param(p.rt_priority)))
+            said.append(f"SCHED_FIFO priority {p.rt_priority}"
+                        + _senders_said(senders_round_robin(SETTLE_S)))
         except OSError as exc:
             said.append(f"SCHED_FIFO refused ({exc.strerror}; it needs root or "
                         "CAP_SYS_NICE and an rtprio limit): the normal scheduler")
     elif os.sched_getscheduler(0) == os.SCHED_FIFO:     # inherited (chrt -f N ...)
-        senders = senders_round_robin(SETTLE_S)
         said.append(f"SCHED_FIFO priority {os.sched_getparam(0).sched_priority}, inherited"
-                    + (f" ({', '.join(senders)}, Fast DDS's sender, SCHED_RR)"
-                       if senders else ""))
+                    + _senders_said(senders_round_robin(SETTLE_S)))
     return said
+
+
+def _senders_said(senders: list[str]) -> str:
+    """What the scheduling line adds for the senders put under SCHED_RR."""
+    return f" ({', '.join(senders)}, Fast DDS's sender, SCHED_RR)" if senders else ""
 
 
 def schedule(node: Any) -> None:
