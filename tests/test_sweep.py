@@ -17,6 +17,7 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 from conftest import REPO
+from distributed.diagnostics.plugin import WorkerPlugin
 
 from controllers.config import load_config
 from flexarm_ros.commands.cli import main as flexarm
@@ -404,3 +405,36 @@ def test_a_ctrl_c_before_the_engines_task_began_prints_no_traceback() -> None:
                           timeout=120, cwd=REPO)
     assert done.returncode == 0, done.stderr[-2000:]
     assert done.stderr.strip() == "interrupted", done.stderr[-2000:]
+
+
+class _LevelAtClose(WorkerPlugin):
+    """A worker plugin that writes, as its worker closes, which of the engine's loggers
+    in that worker process would still print an error."""
+
+    def __init__(self, path: str) -> None:
+        self.path = path
+
+    def teardown(self, worker: object) -> None:
+        import logging
+
+        from flexarm_ros.runs.sweep.engine import engine_loggers
+        speaking = [lg.name for lg in engine_loggers() if lg.isEnabledFor(logging.ERROR)]
+        Path(self.path).write_text(json.dumps(speaking))
+
+
+def test_an_interrupted_sweeps_workers_are_quiet_before_their_cluster_closes(
+        tmp_path: Path) -> None:
+    """make test's failure: after a Ctrl-C a worker process, whose heartbeat met the
+    scheduler already gone, logged "Failed to communicate with scheduler during
+    heartbeat" with its traceback. The parent's quiet_engine does not reach the worker's
+    loggers; the interrupted client must quiet them before it closes the cluster. The
+    plugin reads them in the worker at its close, independent of that race's timing."""
+    from flexarm_ros.runs.sweep.engine import client
+
+    seen = tmp_path / "speaking.json"
+    with pytest.raises(KeyboardInterrupt):
+        with client(None, 1) as c:
+            c.register_plugin(_LevelAtClose(str(seen)), name="level_at_close")
+            assert c.submit(sum, [1, 2]).result(timeout=60) == 3
+            raise KeyboardInterrupt
+    assert json.loads(seen.read_text()) == []

@@ -31,6 +31,9 @@ from flexarm_ros.runs.sweep.store import PartWriter, done_indices, prepare
 
 ADDRESS = re.compile(r"^((tcp|tls|ws|wss|ucx)://)?[A-Za-z0-9_.\-\[\]:]+:\d{1,5}$")
 CONNECT_TIMEOUT_S = 10.0
+QUIET_WORKERS_S = 2.0
+"""How long an interrupted sweep waits for its LocalCluster's workers to quiet their
+loggers before it closes the cluster anyway."""
 FORK = "fork" if sys.platform.startswith("linux") else "spawn"
 """How the LocalCluster starts its workers (fork: with what this process has loaded)."""
 MAX_CHUNK = 25
@@ -95,6 +98,18 @@ def quiet_engine() -> None:
         lg.setLevel(logging.CRITICAL)
 
 
+def quiet_workers(c: Any) -> None:
+    """Quiet the engine's loggers in each worker process of ``c`` too, before the cluster
+    is closed: a worker whose heartbeat meets the scheduler already gone logs "Failed to
+    communicate with scheduler during heartbeat" with its traceback, from its own process,
+    where :func:`quiet_engine` in this one does not reach. A worker that does not answer
+    within :data:`QUIET_WORKERS_S` is closed as it is."""
+    try:
+        c.run(quiet_engine, callback_timeout=QUIET_WORKERS_S, on_error="ignore")
+    except Exception:              # the sweep is ending either way
+        pass
+
+
 @contextmanager
 def quiet_on_ctrl_c() -> Iterator[None]:
     """Within the block, Ctrl-C silences the engine before it raises KeyboardInterrupt.
@@ -157,6 +172,7 @@ def client(scheduler: str | None, workers: int | None,
         yield c
     except BaseException:
         quiet_engine()             # Ctrl-C (or a failure) ends the sweep
+        quiet_workers(c)           # this machine's workers are ours: they end with it
         raise
     finally:
         c.close()
