@@ -204,6 +204,40 @@ def test_interrupted_and_resumed_with_the_same_out(tmp_path: Path) -> None:
     assert sorted(r["index"] for r in _rows(out)) == list(range(total))
 
 
+def test_a_terminals_ctrl_c_reaches_the_workers_too_and_prints_one_line(
+        tmp_path: Path) -> None:
+    """A terminal's Ctrl-C goes to the whole foreground process group: the LocalCluster's
+    forked workers get it too. Each raised KeyboardInterrupt in its event loop and printed
+    its traceback; now they ignore it and the sweep says one line. The group is the
+    sweep's own session here, as a terminal's job would be."""
+    out = tmp_path / "out"
+    args = [sys.executable, "-m", "flexarm_ros", "sweep",
+            str(_spec(tmp_path, duration=30.0, count=100)), "--workers", "2", "--chunk", "1",
+            "--out", str(out)]
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            cwd=REPO, start_new_session=True)
+    try:
+        _wait_parts(out, proc, workers=2)
+        os.killpg(proc.pid, signal.SIGINT)                        # Ctrl-C, to the group
+        _, stderr = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 1 and stderr.strip() == "flexarm sweep: interrupted", (
+        proc.returncode, stderr[-3000:])
+    indices = [r["index"] for r in _rows(out)]
+    assert 0 < len(indices) < 400 and len(set(indices)) == len(indices)
+    deadline = time.monotonic() + 30            # the workers end with their parent
+    while time.monotonic() < deadline:
+        try:
+            os.killpg(proc.pid, 0)
+        except ProcessLookupError:
+            break
+        time.sleep(0.1)
+    else:
+        raise AssertionError("a process of the interrupted sweep's group is still alive")
+
+
 @pytest.mark.parametrize("text, message", [
     ("axes: {shaper.nme: {values: [zv]}}", "shaper.nme is not a known parameter"),
     ("axes: {shaper.design_error: {values: []}}", "axis shaper.design_error is empty"),

@@ -110,6 +110,40 @@ def quiet_workers(c: Any) -> None:
         pass
 
 
+_forking_workers = False
+"""True while this process holds a LocalCluster: a process forked meanwhile is one of its
+workers (a sweep's parent forks nothing else)."""
+
+
+def _worker_ignores_ctrl_c() -> None:
+    """In a process just forked from a sweep that holds a LocalCluster: ignore SIGINT.
+
+    A terminal's Ctrl-C reaches the whole foreground process group, the workers too; each
+    raised KeyboardInterrupt in its event loop and printed its traceback. The parent ends
+    the sweep and closes its workers; a worker whose parent dies exits on its own
+    (distributed's parent-alive pipe). The flag is cleared in the child, so that what a
+    worker forks in turn (a graph point's nodes) keeps SIGINT as it sets it."""
+    global _forking_workers
+    if _forking_workers:
+        _forking_workers = False
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+os.register_at_fork(after_in_child=_worker_ignores_ctrl_c)
+
+
+@contextmanager
+def _workers_forked_ignoring_ctrl_c() -> Iterator[None]:
+    """Within the block, the processes this one forks (the LocalCluster's workers, at its
+    start and when it replaces a lost one) ignore SIGINT."""
+    global _forking_workers
+    _forking_workers = True
+    try:
+        yield
+    finally:
+        _forking_workers = False
+
+
 @contextmanager
 def quiet_on_ctrl_c() -> Iterator[None]:
     """Within the block, Ctrl-C silences the engine before it raises KeyboardInterrupt.
@@ -164,19 +198,20 @@ def client(scheduler: str | None, workers: int | None,
         warm()                      # imported and compiled once, here, before the fork
     import dask
 
-    with dask.config.set({"distributed.worker.multiprocessing-method": FORK}):
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                               dashboard_address=None, silence_logs=logging.ERROR)
-    c = Client(cluster)
-    try:
-        yield c
-    except BaseException:
-        quiet_engine()             # Ctrl-C (or a failure) ends the sweep
-        quiet_workers(c)           # this machine's workers are ours: they end with it
-        raise
-    finally:
-        c.close()
-        cluster.close()
+    with _workers_forked_ignoring_ctrl_c():
+        with dask.config.set({"distributed.worker.multiprocessing-method": FORK}):
+            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                   dashboard_address=None, silence_logs=logging.ERROR)
+        c = Client(cluster)
+        try:
+            yield c
+        except BaseException:
+            quiet_engine()             # Ctrl-C (or a failure) ends the sweep
+            quiet_workers(c)           # this machine's workers are ours: they end with it
+            raise
+        finally:
+            c.close()
+            cluster.close()
 
 
 def chunks(points: list[Point], workers: int, size: int | None = None) -> list[list[Point]]:
