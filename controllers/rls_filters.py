@@ -20,6 +20,7 @@ from __future__ import annotations
 import flexarm_ros.model.scipy_start  # noqa: F401  before scipy: see it
 
 # isort: split
+import functools
 import math
 from typing import NamedTuple
 
@@ -123,8 +124,24 @@ def polynomial_hold_block(a: Array, b: Array, dt: float, order: int
     at the cost of one exponential instead of order + 10 (the robust estimator
     re-discretises its prefilter at every iteration).
     """
+    ad, _, g = zoh_and_polynomial_hold(a, b, dt, order)
+    return ad, g
+
+
+def zoh_and_polynomial_hold(a: Array, b: Array, dt: float, order: int
+                            ) -> tuple[Array, Array, list[Array]]:
+    """``Ad``, the ZOH input matrix ``Bd`` (:func:`~flexarm_ros.model.discretize.zoh`)
+    and the hold matrices ``G_j`` of :func:`polynomial_hold_block`, from its one
+    exponential.
+
+    The block matrix is upper block triangular, and its leading ``n + 1`` square,
+    ``[[A, B], [0, 0]]``, is ZOH's own: the exponential's leading square is ZOH's
+    ``[[Ad, Bd], [0, 1]]``, exactly (``E_0`` is the response to a held input). The
+    robust estimator needs both at every refinement, so this saves one exponential of
+    two."""
     if order == 0:
-        return polynomial_hold(a, b, dt, order)
+        ad, g = polynomial_hold(a, b, dt, order)
+        return ad, g[1], g
     n = a.shape[0]
     size = n + order + 1
     block = np.zeros((size, size))
@@ -140,7 +157,7 @@ def polynomial_hold_block(a: Array, b: Array, dt: float, order: int
     derivs = coeffs * factorial[:, None]             # c_i = i! x coefficient i
     g = [sum(e[:n, n + i:n + i + 1] * derivs[i, j] for i in range(order + 1))
          for j in range(order + 1)]
-    return e[:n, :n], g
+    return e[:n, :n], e[:n, n:n + 1], g
 
 
 @kernel
@@ -186,6 +203,22 @@ def filters_update(m: FilterMatrices, s: FilterState, u_prev: float, y: float, p
     return z
 
 
+@functools.lru_cache(maxsize=32)
+def sampled_filters(n: int, time_scale_hz: float, pole: float, hold_order: int,
+                    dt: float) -> FilterMatrices:
+    """The sampled filters of eq. 71 for ``n`` states (torque path by ZOH, sensor path by
+    :func:`polynomial_hold`): 13 matrix exponentials, some 7 ms, computed once per
+    process for each setting (a sweep builds an estimator per point, with the same
+    filters). Shared: a user takes copies (:class:`RegressorFilters` does)."""
+    wr = 2.0 * math.pi * time_scale_hz
+    a, b = companion(n, pole)
+    ad_u, bd_u = zoh(wr * a, wr * b, dt)
+    ad_y, g_y = polynomial_hold(wr * a, wr * b, dt, hold_order)
+    return FilterMatrices(ad_u, np.ascontiguousarray(bd_u[:, 0]), ad_y,
+                          np.ascontiguousarray(np.array([g[:, 0] for g in g_y])),
+                          lambda_coefficients(n, pole))
+
+
 class RegressorFilters:
     """The filters of eq. 71 in scaled time: phi and z from sampled tau and V_s.
 
@@ -207,15 +240,10 @@ class RegressorFilters:
                  dt: float) -> None:
         n = 2 * modes
         self.n, self.m = n, n - 2
-        wr = 2.0 * math.pi * time_scale_hz
-        a, b = companion(n, pole)
-        ad_u, bd_u = zoh(wr * a, wr * b, dt)
-        ad_y, g_y = polynomial_hold(wr * a, wr * b, dt, hold_order)
-        self.matrices = FilterMatrices(
-            ad_u, np.ascontiguousarray(bd_u[:, 0]), ad_y,
-            np.ascontiguousarray(np.array([g[:, 0] for g in g_y])),
-            lambda_coefficients(n, pole))
-        self.state = FilterState(np.zeros(n), np.zeros(n), np.zeros(len(g_y)),
+        self.matrices = FilterMatrices(*(m.copy() for m in sampled_filters(
+            n, time_scale_hz, pole, hold_order, dt)))
+        self.state = FilterState(np.zeros(n), np.zeros(n),
+                                 np.zeros(self.matrices.g_y.shape[0]),
                                  np.zeros(1, dtype=np.bool_))
         self.phi = np.zeros(2 * n - 1)
         self._scratch = np.zeros(n)

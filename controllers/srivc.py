@@ -49,7 +49,7 @@ from controllers.monitor import (
     slew_statistic,
     watch_slews,
 )
-from controllers.rls_filters import RegressorFilters, filters_update, polynomial_hold_block
+from controllers.rls_filters import RegressorFilters, filters_update, zoh_and_polynomial_hold
 from controllers.rls_params import RlsParams, regressor_filters
 from controllers.rls_roots import frequencies_from_denominator, is_stable, reflect
 from controllers.srivc_kernels import (
@@ -60,7 +60,6 @@ from controllers.srivc_kernels import (
     regressors,
     zoh_states,
 )
-from flexarm_ros.model.discretize import zoh
 from flexarm_ros.model.kernels import kernel, record
 
 Array = NDArray[np.float64]
@@ -463,7 +462,9 @@ class SrivcEstimator:
         return theta, sums
 
     def _prefilter(self, a: Array) -> tuple[Array, Array, Array, Array]:
-        """``1/A_hat``: ZOH matrices (torque) and polynomial-hold matrices (sensor)."""
+        """``1/A_hat``: ZOH matrices (torque) and polynomial-hold matrices (sensor), from
+        one matrix exponential (:func:`~controllers.rls_filters.zoh_and_polynomial_hold`;
+        the torque and sensor paths share ``Ad``)."""
         n = self.n
         a_c = np.zeros((n, n))
         a_c[:-1, 1:] = np.eye(n - 1)
@@ -471,12 +472,11 @@ class SrivcEstimator:
         b_c = np.zeros((n, 1))
         b_c[-1, 0] = 1.0
         w = self.omega_r
-        ad_u, bd_u = zoh(w * a_c, w * b_c, self.dt)
-        ad_y, g_y = polynomial_hold_block(w * a_c, w * b_c, self.dt,
-                                          self.s.sensor_hold_order)
-        return (np.ascontiguousarray(ad_u), np.ascontiguousarray(bd_u[:, 0]),
-                np.ascontiguousarray(ad_y), np.ascontiguousarray(np.array([g[:, 0]
-                                                                           for g in g_y])))
+        ad, bd_u, g_y = zoh_and_polynomial_hold(w * a_c, w * b_c, self.dt,
+                                                self.s.sensor_hold_order)
+        ad = np.ascontiguousarray(ad)
+        return (ad, np.ascontiguousarray(bd_u[:, 0]), ad,
+                np.ascontiguousarray(np.array([g[:, 0] for g in g_y])))
 
     def _bootstrap(self, count: int) -> Array | None:
         """The paper's regression by least squares (the friction's terms start at 0)."""

@@ -12,7 +12,12 @@ import pytest
 from conftest import PAPER_YAML, REPO
 
 from controllers.config import load_config
-from controllers.rls_filters import companion, polynomial_hold, polynomial_hold_block
+from controllers.rls_filters import (
+    companion,
+    polynomial_hold,
+    polynomial_hold_block,
+    zoh_and_polynomial_hold,
+)
 from controllers.validation import validate, with_frequency
 from flexarm_ros.model.modal import modes_of
 from flexarm_ros.model.plant import with_payload
@@ -211,6 +216,30 @@ def test_the_one_exponential_hold_equals_the_quadrature() -> None:
         np.testing.assert_allclose(ad2, ad1, rtol=0, atol=1e-15)
         for x, y in zip(g1, g2, strict=True):
             np.testing.assert_allclose(y, x, rtol=1e-12, atol=1e-18)
+
+
+@pytest.mark.parametrize("order", [0, 1, 2, 3])
+def test_the_prefilters_one_exponential_gives_zoh_too(order: int) -> None:
+    """SRIVC's prefilter takes the torque path's ZOH from the hold's exponential: it must
+    be scipy's ``cont2discrete`` ZOH of the same filter, and the hold the quadrature's."""
+    from scipy import signal
+
+    w = 2 * math.pi * 4
+    for poles in ((2.0,), (0.3, 1.7)):           # repeated poles, and two pairs apart
+        a = np.zeros((4, 4))
+        a[:-1, 1:] = np.eye(3)
+        a[-1, :] = -np.poly(np.repeat(-np.array(poles), 4 // len(poles)))[1:][::-1]
+        b = np.zeros((4, 1))
+        b[-1, 0] = 1.0
+        ad, bd, g = zoh_and_polynomial_hold(w * a, w * b, 1e-3, order)
+        ad_ref, bd_ref, *_ = signal.cont2discrete((w * a, w * b, np.eye(4), 0), 1e-3,
+                                                  method="zoh")
+        np.testing.assert_allclose(ad, ad_ref, rtol=0, atol=1e-14)
+        np.testing.assert_allclose(bd, bd_ref, rtol=1e-12, atol=1e-20)
+        ad1, g1 = polynomial_hold(w * a, w * b, 1e-3, order)
+        np.testing.assert_allclose(ad, ad1, rtol=0, atol=1e-14)
+        for x, y in zip(g1, g, strict=True):
+            np.testing.assert_allclose(y, x, rtol=1e-11, atol=1e-18)
 
 
 def _simulate(u: np.ndarray, b: np.ndarray, a: np.ndarray, omega_r: float, dt: float

@@ -9,6 +9,7 @@ the allowed values in error messages.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import types
 import typing
@@ -190,7 +191,10 @@ def convert_value(value: Any, tp: Any, where: str, sp: Spec) -> Any:
     return _convert_scalar(value, tp, where, sp)
 
 
+@functools.cache
 def _resolve_hints(cls: type) -> dict[str, Any]:
+    """The field types of the dataclass ``cls``, resolved once per class (a sweep builds
+    a configuration per point: 13 classes each). Read only."""
     return typing.get_type_hints(cls)
 
 
