@@ -175,12 +175,13 @@ def test_a_worker_killed_mid_sweep_loses_and_repeats_no_point(tmp_path: Path,
 
 def test_interrupted_and_resumed_with_the_same_out(tmp_path: Path) -> None:
     out = tmp_path / "out"
-    # 400 points of 30 s, some 8 s of sweep, so that it cannot end before the Ctrl-C
-    # reaches it. (A make test started as a script's background job ran the sweep on to
-    # its end after the Ctrl-C: SIGINT was ignored from the start, see conftest's
-    # _take_ctrl_c.)
-    spec = _spec(tmp_path, duration=30.0, count=100)
-    total = 400
+    # 200 points of 15 s, some 3 s of sweep on one worker (the Ctrl-C comes within 0.1 s
+    # of the first part), so that it cannot end before the Ctrl-C reaches it, and the
+    # resumed half is short. (A make test started as a script's background job ran the
+    # sweep on to its end after the Ctrl-C: SIGINT was ignored from the start, see
+    # conftest's _take_ctrl_c.)
+    spec = _spec(tmp_path, duration=15.0, count=50)
+    total = 200
     args = [sys.executable, "-m", "flexarm_ros", "sweep", str(spec), "--workers", "1",
             "--chunk", "1", "--out", str(out), "--json"]
     first = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
