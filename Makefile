@@ -61,6 +61,7 @@ demo: kernels
 # after the others'. Elsewhere they run afterwards, alone. Two fresh make test runs, one
 # after the other (2026-12-24, this 2-core machine, all passing): 6:12 with them beside
 # the others, 10:07 with TEST_REALTIME_APART=1.
+# A Ctrl-C ends both sessions and removes the realtime one's log.
 # TEST_REALTIME_APART=1 runs them afterwards anyway.
 TEST_REALTIME_APART ?=
 RT_BESIDE := $(if $(TEST_REALTIME_APART),,$(shell chrt -f 1 true 2>/dev/null && echo yes))
@@ -74,6 +75,7 @@ test: kernels
 	  log=$$(mktemp -t flexarm-realtime-tests.XXXXXX); \
 	  echo "make: the realtime tests run under SCHED_FIFO 1 beside the others (output in $$log, shown at the end)"; \
 	  chrt -f 1 $(TESTS_REALTIME) -o cache_dir=.pytest_cache/realtime > $$log 2>&1 & rt=$$!; \
+	  trap 'kill -INT $$rt 2>/dev/null; wait $$rt; rm -f $$log; exit 130' INT TERM; \
 	  $(TESTS_OTHER) || status=$$?; \
 	  wait $$rt || status=$$?; \
 	  echo "make: the realtime tests (SCHED_FIFO 1, beside the others):"; cat $$log; rm -f $$log; \

@@ -35,3 +35,45 @@ def test_the_long_modules_are_collected_first_and_keep_their_own_order() -> None
         assert [i for i in together if module in i] == collect(module)
     makefile = (REPO / "Makefile").read_text()
     assert "--no-loadscope-reorder" in makefile.split("TESTS_OTHER :=", 1)[1].splitlines()[0]
+
+
+def test_a_ctrl_c_of_make_test_leaves_no_realtime_log_and_no_realtime_session(
+        tmp_path) -> None:
+    """``make test`` with the realtime tests beside the others: a Ctrl-C (SIGINT to the
+    whole foreground group, as a terminal sends it) ends the realtime session and removes
+    its temporary log. The two sessions are stand-ins given on make's command line; the
+    realtime one takes Ctrl-C as conftest makes the real one do."""
+    import glob
+    import os
+    import signal
+    import time
+
+    marker = tmp_path / "realtime_ended"
+    stand_in = tmp_path / "realtime.py"
+    stand_in.write_text(
+        "import pathlib, signal, sys, time\n"
+        "signal.signal(signal.SIGINT, signal.default_int_handler)\n"
+        "try:\n    time.sleep(60)\n"
+        f"except KeyboardInterrupt:\n    pathlib.Path({str(marker)!r}).touch()\n")
+    other = f"{sys.executable} -c 'import time; time.sleep(60)'"
+    realtime = f"{sys.executable} {stand_in}"
+    env = {**os.environ, "TMPDIR": str(tmp_path)}
+    make = subprocess.Popen(
+        ["make", "-s", "-o", "kernels", "test", "RT_BESIDE=yes", f"TESTS_OTHER={other}",
+         f"TESTS_REALTIME={realtime}", f"VENV={REPO / '.venv'}"],
+        cwd=REPO, env=env, start_new_session=True, stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        while not glob.glob(str(tmp_path / "flexarm-realtime-tests.*")):
+            assert make.poll() is None and time.monotonic() < deadline, make.stdout.read()
+            time.sleep(0.05)
+        time.sleep(1.0)                          # both sessions are up
+        os.killpg(make.pid, signal.SIGINT)
+        out, _ = make.communicate(timeout=60)
+    finally:
+        if make.poll() is None:
+            os.killpg(make.pid, signal.SIGKILL)
+    assert make.returncode != 0, out
+    assert marker.exists(), out                  # the realtime session took the Ctrl-C
+    assert glob.glob(str(tmp_path / "flexarm-realtime-tests.*")) == [], out
