@@ -327,3 +327,27 @@ def test_the_ack_pacer_waits_every_nth_message_in_lockstep_only() -> None:
     for _ in range(3 * ACK_EVERY):
         realtime.sent()
     assert off.waits == []
+
+
+def test_the_graph_wait_destroys_the_start_client_it_made(tmp_path: Path) -> None:
+    """``wait_for_graph`` without a start client makes one for the wait: it must not stay
+    on the orchestrator's node after the wait (whether it ended or, as here, timed out
+    with no plant on the domain); a client handed in is the caller's and stays."""
+    from std_srvs.srv import Trigger
+
+    from flexarm_ros.runs.support import RunError, wait_for_graph
+
+    nodes = compose(tmp_path / "c.yaml", tmp_path, False, 1.0, 1000.0, False,
+                    tmp_path / "s.json")
+    with ros_context() as (ctx, _):
+        node = Node("waiter", context=ctx)
+        ex = executor_for(ctx, node)
+        with pytest.raises(RunError, match="discovery did not complete"):
+            wait_for_graph(node, lambda: ex.spin_once(timeout_sec=0.01), nodes, False, 0.3,
+                           lambda: None)
+        assert list(node.clients) == []
+        kept = node.create_client(Trigger, "/plant_node/start")
+        with pytest.raises(RunError):
+            wait_for_graph(node, lambda: ex.spin_once(timeout_sec=0.01), nodes, False, 0.3,
+                           lambda: None, start_client=kept)
+        assert list(node.clients) == [kept]

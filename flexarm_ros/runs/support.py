@@ -90,14 +90,28 @@ def wait_for_graph(node: Any, spin_once: Callable[[], None], nodes: list[NodeSpe
                    notify: Callable[[int, bool, list[str]], None] | None = None,
                    start_client: Any = None) -> None:
     """Spin until every expected connection and the plant's start service exist
-    (``start_client``: the client that will call it, else one made here); ``notify``
-    hears what is still missing, once a second."""
+    (``start_client``: the client that will call it, kept; else one made here for the
+    wait and destroyed after it); ``notify`` hears what is still missing, once a
+    second."""
     from std_srvs.srv import Trigger
 
     external = all(n.name != "plant_node" for n in nodes)
+    made = not external and start_client is None
+    client = node.create_client(Trigger, "/plant_node/start") if made else (
+        None if external else start_client)
+    try:
+        _wait_for_graph(node, spin_once, nodes, realtime, timeout_s, alive, notify, client,
+                        external)
+    finally:
+        if made:
+            node.destroy_client(client)
+
+
+def _wait_for_graph(node: Any, spin_once: Callable[[], None], nodes: list[NodeSpec],
+                    realtime: bool, timeout_s: float, alive: Callable[[], None],
+                    notify: Callable[[int, bool, list[str]], None] | None, client: Any,
+                    external: bool) -> None:
     expected = expected_connections(nodes, realtime, external_plant=external)
-    client = None if external else (
-        start_client or node.create_client(Trigger, "/plant_node/start"))
     start = time.monotonic()
     deadline = start + timeout_s
     missing: list[str] = []
