@@ -28,6 +28,7 @@ from flexarm_ros.model.plant_kernels import (
     PlantState,
     advance,
     limit_inputs,
+    nonzeros,
     outputs,
 )
 from flexarm_ros.model.rig import (
@@ -132,12 +133,16 @@ def build_plant_model(cfg: ModelConfig, modes: Modes | None = None) -> PlantMode
                       cfg.plant.actuator_limit_v, cfg.plant.torque_limit_nm, cfg)
 
 
-def plant_matrices(model: PlantModel) -> PlantMatrices:
-    """The kernels' form of ``model``."""
-    return PlantMatrices(np.ascontiguousarray(model.ad.T),
-                         np.ascontiguousarray(model.bd[:, 0]),
-                         np.ascontiguousarray(model.bd[:, 1]),
-                         np.ascontiguousarray(model.ss.c))
+def plant_matrices(model: PlantModel, sparse: bool = True) -> PlantMatrices:
+    """The kernels' form of ``model`` (``sparse`` False: ``Ad`` stepped as a dense
+    matrix whatever its zeros, for comparison): copies, never views of the model's
+    arrays, since a payload event overwrites them in place (:meth:`Plant._apply`)."""
+    def own(a: Array) -> Array:
+        return np.array(a, dtype=np.float64, order="C", copy=True)
+
+    ad_t = own(model.ad.T)
+    return PlantMatrices(ad_t, own(model.bd[:, 0]), own(model.bd[:, 1]), own(model.ss.c),
+                         *nonzeros(ad_t, sparse))
 
 
 class Plant:

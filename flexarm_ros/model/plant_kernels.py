@@ -39,6 +39,39 @@ class PlantMatrices(NamedTuple):
     """Column of Bd for the actuator voltage [per V]."""
     c: Array
     """C, rows :data:`~flexarm_ros.model.modal.OUTPUTS`."""
+    col_start: NDArray[np.int64]
+    """``Ad``'s nonzero entries by column j (rows of ``ad_t``): ``col_rows`` and
+    ``col_vals`` from ``col_start[j]`` to ``col_start[j + 1]`` (:func:`nonzeros`)."""
+    col_rows: NDArray[np.int64]
+    """The row i of each nonzero entry, ascending within a column."""
+    col_vals: Array
+    """``Ad[i, j]`` of each nonzero entry."""
+
+
+SPARSE_BELOW = 0.25
+"""``Ad`` is stepped through its nonzero entries when they are fewer than this share of
+all: the all-modes model of an ideal beam is block diagonal (a mode's two states and the
+hub's), 163 nonzero of 6724 entries at 20 elements, so a step costs some 2 % of the
+dense product. A rig's hub damping couples every mode, and that ``Ad`` is dense."""
+
+
+def nonzeros(ad_t: Array, sparse: bool = True) -> tuple[NDArray[np.int64],
+                                                         NDArray[np.int64], Array]:
+    """``(col_start, col_rows, col_vals)`` of :class:`PlantMatrices` for ``ad_t``: its
+    nonzero entries, or with ``sparse`` False every entry (the dense product then).
+
+    The two lists have room for every entry, whatever the count: a payload event
+    copies a new model's matrices into the kernels' own arrays, in place."""
+    n = ad_t.shape[0]
+    keep = ad_t != 0.0 if sparse else np.ones(ad_t.shape, dtype=bool)
+    col_start = np.zeros(n + 1, dtype=np.int64)
+    col_start[1:] = np.cumsum(keep.sum(axis=1))
+    rows = np.nonzero(keep)                    # row-major: by j, then i ascending
+    col_rows = np.zeros(n * n, dtype=np.int64)
+    col_vals = np.zeros(n * n)
+    col_rows[:rows[1].size] = rows[1]
+    col_vals[:rows[1].size] = ad_t[rows]
+    return col_start, col_rows, col_vals
 
 
 class PlantLimits(NamedTuple):
@@ -134,15 +167,41 @@ def limit_inputs(limits: PlantLimits, torque: float, voltage: float
 @kernel
 def propagate(m: PlantMatrices, s: PlantState, torque: float, voltage: float) -> None:
     """``scratch = Ad x + Bd [tau, V]``, summed over the columns of ``Ad`` (rows of
-    ``ad_t``, contiguous): an axpy the compiler vectorises without reordering any sum."""
+    ``ad_t``, contiguous): an axpy the compiler vectorises without reordering any sum.
+
+    A sparse ``Ad`` (:data:`SPARSE_BELOW`) is summed over its nonzero entries, in the
+    same order, with the same result to the bit: a skipped term is a zero product
+    (``0 x_j``), and adding a zero leaves a nonzero partial sum as it is. Only a sum
+    that comes out zero could differ, in its sign, and such a row is summed again over
+    every column (all of them at rest); so is every row of a state that is not finite.
+    """
     ad_t, x, scratch = m.ad_t, s.x, s.scratch
     n = x.size
     for i in range(n):
         scratch[i] = m.b_tau[i] * torque + m.b_v[i] * voltage
+    dense = m.col_start[n] >= SPARSE_BELOW * n * n
+    if not dense:
+        for j in range(n):
+            if not math.isfinite(x[j]):
+                dense = True
+                break
+    if dense:
+        for j in range(n):
+            xj = x[j]
+            for i in range(n):
+                scratch[i] += ad_t[j, i] * xj
+        return
+    start, rows, vals = m.col_start, m.col_rows, m.col_vals
     for j in range(n):
         xj = x[j]
-        for i in range(n):
-            scratch[i] += ad_t[j, i] * xj
+        for p in range(start[j], start[j + 1]):
+            scratch[rows[p]] += vals[p] * xj
+    for i in range(n):
+        if scratch[i] == 0.0:
+            acc = m.b_tau[i] * torque + m.b_v[i] * voltage
+            for j in range(n):
+                acc += ad_t[j, i] * x[j]
+            scratch[i] = acc
 
 
 @kernel
