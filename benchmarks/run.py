@@ -17,6 +17,14 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
+sys.path.insert(0, str(HERE.parent))
+
+# What is measured in this process (the core loop, the kernels, the scaling) runs with
+# one BLAS thread, as in every ``flexarm`` command and node process (before numpy
+# loads); ``math_threads`` times both settings in processes of their own.
+from flexarm_ros.runs.launch import one_math_thread  # noqa: E402
+
+one_math_thread()
 
 import commands  # noqa: E402
 import core_loop  # noqa: E402
