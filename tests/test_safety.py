@@ -314,3 +314,104 @@ def test_travel_limits_through_the_graph(tmp_path: Path) -> None:
     hub = read_run(Path(r.bag)).series[c.HUB_STATE.name]
     assert hub.get(f"{c.HUB_JOINT}/position").max() <= 0.3
     assert r.limit_hits > 100
+
+
+def _with_stale_plant(request: RunRequest, after_s: float | None = None):
+    """``request`` run on a domain of its own where a node ``stale_plant`` offers the hub
+    state (from before the run, or ``after_s`` into it): the result."""
+    import threading
+
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.node import Node
+
+    lease = allocate_domain()
+    ctx = Context()
+    made: list = []
+
+    def stale() -> None:
+        node = Node("stale_plant", context=ctx)
+        node.create_publisher(c.message_class(c.HUB_STATE.type_name), c.HUB_STATE.name,
+                              c.qos_profile(c.SENSOR, durable=True, keep_all=True))
+        made.append(node)
+
+    try:
+        rclpy.init(context=ctx, domain_id=lease.domain_id)
+        later = None
+        if after_s is None:
+            stale()
+        else:
+            later = threading.Timer(after_s, stale)
+            later.start()
+        result = run(dataclasses.replace(request, domain_id=lease.domain_id))
+        if later is not None:
+            later.cancel()
+            later.join(timeout=10)
+    finally:
+        for node in made:
+            node.destroy_node()
+        ctx.try_shutdown()
+        lease.release()
+    return result, bool(made)
+
+
+def _names_in(reason: str) -> list[str]:
+    assert (f"{c.HUB_STATE.name} has 2 publishers on this run's ROS domain, where the "
+            "run's graph has 1 (") in reason, reason
+    assert len(reason.splitlines()) == 1
+    return reason.split("graph has 1 (", 1)[1].split(")", 1)[0].split(", ")
+
+
+@pytest.mark.timeout(300)
+@pytest.mark.parametrize("in_process", [True, False], ids=["in_process", "processes"])
+def test_another_plant_on_the_runs_domain_is_refused_by_name(tmp_path: Path,
+                                                             in_process: bool) -> None:
+    """A node that offers the hub state on the run's domain (a stale plant, another
+    graph, a replay): the run does not go on, and says which node, instead of letting
+    its controllers answer that node's samples (in lockstep the plant then waited in
+    vain for its own step 0's torque, and said only that). Found at the graph's start,
+    or (in process, where the graph is complete before another participant may be
+    discovered) within the run's first seconds."""
+    result, _ = _with_stale_plant(RunRequest(load_scenario("pd"), PAPER_YAML,
+                                             tmp_path / "r", duration_s=30.0,
+                                             in_process=in_process))
+    assert result.status != 0
+    names = _names_in(result.reason)
+    # the plant's own in another process may not be named yet when the graph is complete
+    assert "/stale_plant" in names and len(names) == 2, result.reason
+    assert set(names) - {"/stale_plant"} <= {"/plant_node", "a node not yet named"}
+
+
+@pytest.mark.timeout(300)
+def test_another_plant_that_comes_during_the_run_ends_it(tmp_path: Path) -> None:
+    """The same node appearing 1.5 s into a running graph ends the run, naming it."""
+    result, came = _with_stale_plant(RunRequest(load_scenario("pd"), PAPER_YAML,
+                                                tmp_path / "r", duration_s=60.0,
+                                                in_process=True), after_s=1.5)
+    assert came and result.status != 0, result.reason
+    assert "/stale_plant" in _names_in(result.reason)
+
+
+@pytest.mark.timeout(300)
+def test_a_run_alone_on_its_domain_passes_the_other_plant_check(tmp_path: Path) -> None:
+    """The check counts the graph's own publishers right: a run with a subscriber of
+    every plant topic on its domain (a user's monitor, which publishes nothing) runs."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.node import Node
+
+    lease = allocate_domain()
+    ctx = Context()
+    try:
+        rclpy.init(context=ctx, domain_id=lease.domain_id)
+        monitor = Node("monitor", context=ctx)
+        for t in (c.HUB_STATE, c.PZT_SENSOR_TOPIC):
+            monitor.create_subscription(c.message_class(t.type_name), t.name,
+                                        lambda _: None, c.qos_profile(c.SENSOR), raw=True)
+        result = run(RunRequest(load_scenario("pd"), PAPER_YAML, tmp_path / "r",
+                                duration_s=0.5, in_process=True, domain_id=lease.domain_id))
+        monitor.destroy_node()
+    finally:
+        ctx.try_shutdown()
+        lease.release()
+    assert result.status == 0, result.reason

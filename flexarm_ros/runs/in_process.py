@@ -14,6 +14,7 @@ from flexarm_ros.runs.request import RunRequest
 from flexarm_ros.runs.support import (
     POLL_S,
     WATCH_POLL_S,
+    OtherPlantWatch,
     Plan,
     Progress,
     RunError,
@@ -101,6 +102,7 @@ def _run(p: Plan, request: RunRequest, domain_id: int, progress: Progress | None
             if wanted():
                 handoff.take_over(made.values())
             waker = Waker(monitor, 0.1, plant.done)
+            others = OtherPlantWatch(monitor, p.nodes, request.realtime)
             start = time.monotonic()
             plant.start()
             while not plant.finished:   # events run in C++ between the 0.1 s checks
@@ -109,6 +111,7 @@ def _run(p: Plan, request: RunRequest, domain_id: int, progress: Progress | None
                 waker.spin(ex, 0.1)
                 handoff.check()
                 check()
+                others.check()
                 if request.realtime:
                     check_behind(time.monotonic() - start, p.duration_s)
                 if progress is not None:

@@ -35,6 +35,7 @@ from flexarm_ros.runs.support import (
     POLL_S,
     POST_FAILURE_S,
     WATCH_POLL_S,
+    OtherPlantWatch,
     Plan,
     Progress,
     RunError,
@@ -252,9 +253,11 @@ def _run(p: Plan, request: RunRequest, domain_id: int, progress: Progress | None
                 follow_reports()
             start = time.monotonic()
             plant = procs["plant_node"]
+            others = OtherPlantWatch(monitor, p.nodes, request.realtime)
             while plant.poll() is None:
                 alive(("plant_node",))
                 spin_poll(WATCH_POLL_S)
+                others.check()
                 if request.realtime:
                     check_behind(time.monotonic() - start, p.duration_s)
                 if progress is not None:     # realtime: the plant keeps to the wall clock

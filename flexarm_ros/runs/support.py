@@ -125,6 +125,8 @@ def _wait_for_graph(node: Any, spin_once: Callable[[], None], nodes: list[NodeSp
             for t, (p, s) in expected.items()
             if node.count_publishers(t) < p or node.count_subscribers(t) < s]
         if not missing and (client is None or client.service_is_ready()):
+            if not external:
+                refuse_other_plants(node, expected)
             return
         waited = int(time.monotonic() - start)
         if notify is not None and waited > told:
@@ -132,6 +134,65 @@ def _wait_for_graph(node: Any, spin_once: Callable[[], None], nodes: list[NodeSp
             notify(waited, node.count_publishers(c.HUB_STATE.name) > 0, missing)
     raise RunError(f"discovery did not complete in {timeout_s:g} s: "
                     + ("; ".join(missing) if missing else "no /plant_node/start service"))
+
+
+PLANT_TOPICS = (c.HUB_STATE.name, c.PZT_SENSOR_TOPIC.name, c.CLOCK_TOPIC.name)
+"""The topics only the run's plant publishes: another publisher there is another
+plant (a graph or a replay on the same ROS domain), whose samples the run's controllers
+would answer as the plant's own."""
+
+
+UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
+"""rmw's name for a remote node whose name discovery has not brought yet (its writer
+comes first)."""
+
+
+def refuse_other_plants(node: Any, expected: dict[str, tuple[int, int]]) -> None:
+    """Raise :class:`RunError` if a plant topic of the run (``expected``, from
+    :func:`~flexarm_ros.runs.graph.expected_connections`) has more publishers than the
+    graph has, naming the others. In lockstep a controller answered a stale writer's
+    sample for step 0 instead of the plant's (seen in the tests: the run then failed
+    with "no torque command for step 0"); in realtime it would mix two plants'
+    samples. Discovery is not a promise: an intruder not yet discovered when the graph
+    is complete is not seen here."""
+    for topic in PLANT_TOPICS:
+        if topic not in expected:
+            continue
+        want = expected[topic][0]
+        infos = node.get_publishers_info_by_topic(topic)
+        if len(infos) <= want:
+            continue
+        names = sorted(f"{i.node_namespace.rstrip('/')}/{i.node_name}"
+                       if i.node_name != UNKNOWN_NODE else "a node not yet named"
+                       for i in infos)
+        raise RunError(
+            f"{topic} has {len(infos)} publishers on this run's ROS domain, where the "
+            f"run's graph has {want} ({', '.join(names)}): another plant, graph or "
+            "replay publishes there; allowed: a domain no other graph uses (stop it, or "
+            "give this run another ROS_DOMAIN_ID)")
+
+
+OTHER_PLANTS_EVERY_S = 1.0
+"""How often a running graph looks again for another plant on its domain [s]."""
+
+
+class OtherPlantWatch:
+    """:func:`refuse_other_plants` during the run, at most every
+    :data:`OTHER_PLANTS_EVERY_S`: an intruder discovered only after the graph was
+    complete (an in-process graph is complete within a fraction of a second, before a
+    participant elsewhere is discovered) still ends the run, naming it."""
+
+    def __init__(self, node: Any, nodes: list[NodeSpec], realtime: bool) -> None:
+        self._node = node
+        self._expected = expected_connections(nodes, realtime)
+        self._next = time.monotonic() + OTHER_PLANTS_EVERY_S
+
+    def check(self) -> None:
+        """Raise :class:`RunError` if another plant publishes on the domain."""
+        now = time.monotonic()
+        if now >= self._next:
+            self._next = now + OTHER_PLANTS_EVERY_S
+            refuse_other_plants(self._node, self._expected)
 
 
 SERVICE_TIMEOUT_S = 10.0
