@@ -159,6 +159,8 @@ def refuse_other_plants(node: Any, expected: dict[str, tuple[int, int]]) -> None
         if topic not in expected:
             continue
         want = expected[topic][0]
+        if node.count_publishers(topic) <= want:   # 8 us; the names below, 45 us a topic
+            continue
         infos = node.get_publishers_info_by_topic(topic)
         if len(infos) <= want:
             continue
