@@ -80,6 +80,14 @@ CLI_CASES = [
      "--allow-commander 'my ctrl': not a node name; allowed: letters, digits and _"),
     ("suite-duration-absurd", ["suite", "paper", "--duration", "1e12", "--bag-dir",
                                "{tmp}/bags"], "at most 86400 s"),
+    ("max-missed-without-realtime", ["run", "pd", "--in-process", "--max-missed-percent",
+                                     "1", "--bag-dir", "{tmp}/bags"],
+     "--max-missed-percent 1 without --realtime; allowed: with --realtime only"),
+    ("max-missed-negative", ["run", "pd", "--realtime", "--max-missed-percent", "-0.5",
+                             "--bag-dir", "{tmp}/bags"],
+     "--max-missed-percent -0.5; allowed: 0 to 100"),
+    ("max-missed-nan", ["run", "pd", "--realtime", "--max-missed-percent", "nan",
+                        "--bag-dir", "{tmp}/bags"], "--max-missed-percent nan; allowed: 0 to 100"),
 ]
 
 

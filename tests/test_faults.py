@@ -518,3 +518,49 @@ def test_a_crashed_recorder_leaves_a_recoverable_bag(tmp_path: Path) -> None:
                                       c.TORQUE_COMMAND.name)]
     assert max(per_sample) - min(per_sample) <= 2000   # within one chunk of each other
     assert (bag / f"{bag.name}_0.mcap.damaged").is_file()
+
+
+@pytest.mark.timeout(300)
+@pytest.mark.realtime   # a realtime run: make test runs it under SCHED_FIFO, beside the rest
+def test_a_realtime_run_over_its_miss_budget_exits_1_and_says_so(tmp_path: Path) -> None:
+    """``--max-missed-percent``: the PD held for 0.3 s mid-run (SIGSTOP, then SIGCONT)
+    misses some 150 of 3000 deadlines at 500 Hz. With a budget of 1 % the run exits 1
+    and says why, in the JSON's status and reason; the bag still holds the whole run."""
+    proc = _start_run(tmp_path, "pd", "--realtime", "--duration", "6",
+                      "--max-missed-percent", "1")
+    _wait_for_progress(proc, tmp_path, 100_000)
+    pd = _children(proc.pid)["pd_node"]
+    os.kill(pd, signal.SIGSTOP)
+    time.sleep(0.3)
+    os.kill(pd, signal.SIGCONT)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 1, err[-2000:]
+    result = json.loads(out)
+    misses, steps = result["deadline_misses"], result["steps"]
+    assert steps == round(6 * result["rate_hz"]) and misses >= 0.25 * result["rate_hz"]
+    assert result["status"] == 1 and result["reason"] == (
+        f"{misses} of {steps} deadlines missed ({100 * misses / steps:.3f} %), more than "
+        "--max-missed-percent 1")
+    counts = _strict_count(Path(result["bag"]))
+    assert counts[c.HUB_STATE.name] == steps
+
+
+def test_the_miss_budget_passes_a_run_within_it_and_fails_uncounted_misses() -> None:
+    """:func:`over_budget` on run results: within the budget, lockstep, or a failed run:
+    no say; misses a driver's run could not count: the budget cannot be met."""
+    from flexarm_ros.commands.run import over_budget
+    from flexarm_ros.runs.request import RunResult
+
+    def result(**kw: object) -> RunResult:
+        fields = {"scenario": "pd", "status": 0, "reason": "", "bag": "", "config": "",
+                  "layout": "six processes", "mode": "realtime", "rate_hz": 1000.0,
+                  "steps": 1000, "deadline_misses": 10}
+        return RunResult(**{**fields, **kw})
+
+    assert over_budget(result(), 1.0) is None                       # exactly 1 %
+    assert over_budget(result(deadline_misses=11), 1.0) == (
+        "11 of 1000 deadlines missed (1.100 %), more than --max-missed-percent 1")
+    assert over_budget(result(deadline_misses=11), None) is None     # no budget given
+    assert over_budget(result(mode="lockstep", deadline_misses=11), 1.0) is None
+    assert over_budget(result(status=1, deadline_misses=999), 1.0) is None  # its own reason
+    assert "cannot be checked" in over_budget(result(deadline_misses="unknown"), 1.0)

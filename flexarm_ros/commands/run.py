@@ -68,6 +68,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "refuses, each node says so and runs on")
     parser.add_argument("--lock-memory", action="store_true",
                         help="with --realtime: mlockall in the loop's processes")
+    parser.add_argument("--max-missed-percent", type=float, default=None, metavar="P",
+                        help="with --realtime: exit 1 if more than P %% of the deadlines "
+                             "were missed (default: report them, exit 0)")
     parser.add_argument("--external-plant", action="store_true",
                         help="a hardware driver replaces plant_node (needs --realtime); "
                              "record for --duration seconds of wall time")
@@ -79,6 +82,13 @@ def request_from(args: argparse.Namespace, scenario_name: str, bag_root: Path,
     if args.duration is not None and not 0 < args.duration <= MAX_DURATION_S:
         raise UsageError(f"--duration {args.duration:g}; allowed: > 0 s and at most "
                          f"{MAX_DURATION_S:g} s (a day)")
+    limit = getattr(args, "max_missed_percent", None)
+    if limit is not None:
+        if not getattr(args, "realtime", False):
+            raise UsageError(f"--max-missed-percent {limit:g} without --realtime; allowed: "
+                             "with --realtime only (a lockstep run meets every deadline)")
+        if not 0.0 <= limit <= 100.0:
+            raise UsageError(f"--max-missed-percent {limit:g}; allowed: 0 to 100")
     for name in getattr(args, "allow_commander", ()):
         if not NODE_NAME.fullmatch(name):
             raise UsageError(f"--allow-commander {name!r}: not a node name; allowed: "
@@ -162,6 +172,26 @@ def run(args: argparse.Namespace) -> int:
     finally:
         if bar is not None:
             bar.close()
+    over = over_budget(result, getattr(args, "max_missed_percent", None))
+    if over is not None:
+        result.status, result.reason = 1, over
     print(json.dumps(result.as_dict()) if args.json else describe(result))
     return result.status
+
+
+def over_budget(r: RunResult, limit_percent: float | None) -> str | None:
+    """Why a realtime run that ended well missed more deadlines than ``limit_percent``
+    allows (``--max-missed-percent``), or None. Misses that were not counted (a driver's
+    run whose commands could not be timed) fail the check: it cannot be met."""
+    if limit_percent is None or r.status != 0 or r.mode != "realtime":
+        return None
+    misses = r.deadline_misses
+    if not isinstance(misses, int) or r.steps <= 0:
+        return (f"deadline misses {misses} of {r.steps} samples: --max-missed-percent "
+                f"{limit_percent:g} cannot be checked")
+    share = 100.0 * misses / r.steps
+    if share <= limit_percent:
+        return None
+    return (f"{misses} of {r.steps} deadlines missed ({share:.3f} %), more than "
+            f"--max-missed-percent {limit_percent:g}")
 
