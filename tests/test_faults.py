@@ -543,12 +543,14 @@ def test_a_realtime_run_over_its_miss_budget_exits_1_and_says_so(tmp_path: Path)
         "--max-missed-percent 1")
     counts = _strict_count(Path(result["bag"]))
     assert counts[c.HUB_STATE.name] == steps
+    saved = json.loads((Path(result["bag"]) / "run.json").read_text())
+    assert (saved["status"], saved["reason"]) == (1, result["reason"])   # the bag agrees
 
 
 def test_the_miss_budget_passes_a_run_within_it_and_fails_uncounted_misses() -> None:
     """:func:`over_budget` on run results: within the budget, lockstep, or a failed run:
     no say; misses a driver's run could not count: the budget cannot be met."""
-    from flexarm_ros.commands.run import over_budget
+    from flexarm_ros.runs.orchestrator import over_budget
     from flexarm_ros.runs.request import RunResult
 
     def result(**kw: object) -> RunResult:

@@ -103,7 +103,7 @@ def request_from(args: argparse.Namespace, scenario_name: str, bag_root: Path,
         command_key=getattr(args, "command_key", None),
         also_allowed=tuple(getattr(args, "allow_commander", ())),
         estop_at_s=getattr(args, "estop_at", None), live_port=getattr(args, "live", None),
-        scheduling=scheduling_from(args))
+        scheduling=scheduling_from(args), max_missed_percent=limit)
 
 
 def scheduling_from(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
@@ -172,26 +172,5 @@ def run(args: argparse.Namespace) -> int:
     finally:
         if bar is not None:
             bar.close()
-    over = over_budget(result, getattr(args, "max_missed_percent", None))
-    if over is not None:
-        result.status, result.reason = 1, over
     print(json.dumps(result.as_dict()) if args.json else describe(result))
     return result.status
-
-
-def over_budget(r: RunResult, limit_percent: float | None) -> str | None:
-    """Why a realtime run that ended well missed more deadlines than ``limit_percent``
-    allows (``--max-missed-percent``), or None. Misses that were not counted (a driver's
-    run whose commands could not be timed) fail the check: it cannot be met."""
-    if limit_percent is None or r.status != 0 or r.mode != "realtime":
-        return None
-    misses = r.deadline_misses
-    if not isinstance(misses, int) or r.steps <= 0:
-        return (f"deadline misses {misses} of {r.steps} samples: --max-missed-percent "
-                f"{limit_percent:g} cannot be checked")
-    share = 100.0 * misses / r.steps
-    if share <= limit_percent:
-        return None
-    return (f"{misses} of {r.steps} deadlines missed ({share:.3f} %), more than "
-            f"--max-missed-percent {limit_percent:g}")
-

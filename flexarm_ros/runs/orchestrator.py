@@ -178,9 +178,30 @@ def run(request: RunRequest, progress: Progress | None = None) -> RunResult:
                                           p.rate_hz)
     if request.external_plant:   # the driver's samples, as the bag and the graph saw them
         _add_external_facts(result, p.bag_dir, p.rate_hz, wall, report)
+    over = over_budget(result, request.max_missed_percent)
+    if over is not None:
+        result.status, result.reason = 1, over
     (p.bag_dir / KEY_FILE).unlink(missing_ok=True)     # the run's key dies with it
     (p.bag_dir / "run.json").write_text(json.dumps(result.as_dict(), indent=2))
     return result
+
+
+def over_budget(r: RunResult, limit_percent: float | None) -> str | None:
+    """Why a realtime run that ended well missed more deadlines than ``limit_percent``
+    allows (``flexarm run --max-missed-percent``), or None. Misses that were not counted
+    (a driver's run whose commands could not be timed) fail the check: it cannot be
+    met."""
+    if limit_percent is None or r.status != 0 or r.mode != "realtime":
+        return None
+    misses = r.deadline_misses
+    if not isinstance(misses, int) or r.steps <= 0:
+        return (f"deadline misses {misses} of {r.steps} samples: --max-missed-percent "
+                f"{limit_percent:g} cannot be checked")
+    share = 100.0 * misses / r.steps
+    if share <= limit_percent:
+        return None
+    return (f"{misses} of {r.steps} deadlines missed ({share:.3f} %), more than "
+            f"--max-missed-percent {limit_percent:g}")
 
 
 class _EnvironmentDomain:

@@ -54,6 +54,9 @@ class RunRequest:
     external_plant: bool = False
     """A hardware driver (or any node honouring the contract) replaces plant_node: the
     graph runs in realtime, and the run lasts ``duration_s`` of wall time."""
+    max_missed_percent: float | None = None
+    """A realtime run that missed more than this share of its deadlines [%] ends with
+    status 1 (:func:`~flexarm_ros.runs.orchestrator.over_budget`); None: reported only."""
 
 
 @dataclass
