@@ -384,9 +384,12 @@ def test_another_plant_on_the_runs_domain_is_refused_by_name(tmp_path: Path,
 
 @pytest.mark.timeout(300)
 def test_another_plant_that_comes_during_the_run_ends_it(tmp_path: Path) -> None:
-    """The same node appearing 1.5 s into a running graph ends the run, naming it."""
+    """The same node appearing 1.5 s into a running graph ends the run, naming it. The
+    run is long (900 s simulated, minutes in process) so that it cannot end before the
+    intruder is discovered on a loaded machine (a 60 s run once did, in make test); it
+    ends within seconds of that."""
     result, came = _with_stale_plant(RunRequest(load_scenario("pd"), PAPER_YAML,
-                                                tmp_path / "r", duration_s=60.0,
+                                                tmp_path / "r", duration_s=900.0,
                                                 in_process=True), after_s=1.5)
     assert came and result.status != 0, result.reason
     assert "/stale_plant" in _names_in(result.reason)
