@@ -376,10 +376,7 @@ def test_another_plant_on_the_runs_domain_is_refused_by_name(tmp_path: Path,
                                              tmp_path / "r", duration_s=30.0,
                                              in_process=in_process))
     assert result.status != 0
-    names = _names_in(result.reason)
-    # the plant's own in another process may not be named yet when the graph is complete
-    assert "/stale_plant" in names and len(names) == 2, result.reason
-    assert set(names) - {"/stale_plant"} <= {"/plant_node", "a node not yet named"}
+    assert _names_in(result.reason) == ["/plant_node", "/stale_plant"]
 
 
 @pytest.mark.timeout(300)

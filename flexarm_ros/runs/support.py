@@ -145,6 +145,8 @@ would answer as the plant's own."""
 UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
 """rmw's name for a remote node whose name discovery has not brought yet (its writer
 comes first)."""
+NAMES_WAIT_S = 1.0
+"""How long a refused run waits for the names of the publishers it names [s]."""
 
 
 def refuse_other_plants(node: Any, expected: dict[str, tuple[int, int]]) -> None:
@@ -164,6 +166,11 @@ def refuse_other_plants(node: Any, expected: dict[str, tuple[int, int]]) -> None
         infos = node.get_publishers_info_by_topic(topic)
         if len(infos) <= want:
             continue
+        named_by = time.monotonic() + NAMES_WAIT_S
+        while (any(i.node_name == UNKNOWN_NODE for i in infos)
+               and time.monotonic() < named_by):      # the run ends: waiting costs nothing
+            time.sleep(0.01)
+            infos = node.get_publishers_info_by_topic(topic)
         names = sorted(f"{i.node_namespace.rstrip('/')}/{i.node_name}"
                        if i.node_name != UNKNOWN_NODE else "a node not yet named"
                        for i in infos)
