@@ -60,6 +60,9 @@ NODE_TOPICS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
     "recorder_node": ((), tuple(t.name for t in c.TOPICS)),
 }
 
+PLANT_PUBLISHES = NODE_TOPICS["plant_node"][0] + (c.CLOCK_TOPIC.name,)
+"""Every topic plant_node publishes: its samples, and in lockstep ``/clock`` after them."""
+
 _MODULES = {
     "plant_node": ("plant_node.plant_node", "PlantNode"),
     "shaper_node": ("controllers.shaper_node", "ShaperNode"),
@@ -158,7 +161,7 @@ def expected_subscribers(name: str, names: list[str]) -> str:
     """``expect_subscribers`` of node ``name`` in a lockstep run of ``names``:
     'TOPIC=N,...' for each per-sample topic it publishes (the plant also /clock),
     N = the nodes of the run that subscribe to it (latched topics need no wait)."""
-    pubs = NODE_TOPICS[name][0] + ((c.CLOCK_TOPIC.name,) if name == "plant_node" else ())
+    pubs = PLANT_PUBLISHES if name == "plant_node" else NODE_TOPICS[name][0]
     counts = {t: sum(t in NODE_TOPICS[other][1] for other in names) for t in pubs
               if c.BY_NAME[t].qos != c.LATCHED}
     return ",".join(f"{t}={n}" for t, n in counts.items())

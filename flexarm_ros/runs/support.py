@@ -15,7 +15,13 @@ from typing import Any
 from controllers.config import Config
 from flexarm_ros.model.plant_io import PlantSummary
 from flexarm_ros.ros import contract as c
-from flexarm_ros.runs.graph import NODE_TOPICS, STARTED, NodeSpec, expected_connections
+from flexarm_ros.runs.graph import (
+    NODE_TOPICS,
+    PLANT_PUBLISHES,
+    STARTED,
+    NodeSpec,
+    expected_connections,
+)
 
 GRACE_S = 3.0
 POLL_S = 0.05
@@ -136,7 +142,7 @@ def _wait_for_graph(node: Any, spin_once: Callable[[], None], nodes: list[NodeSp
                     + ("; ".join(missing) if missing else "no /plant_node/start service"))
 
 
-PLANT_TOPICS = (c.HUB_STATE.name, c.PZT_SENSOR_TOPIC.name, c.CLOCK_TOPIC.name)
+PLANT_TOPICS = PLANT_PUBLISHES
 """The topics only the run's plant publishes: another publisher there is another
 plant (a graph or a replay on the same ROS domain), whose samples the run's controllers
 would answer as the plant's own."""
