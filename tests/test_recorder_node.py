@@ -198,3 +198,86 @@ def test_start_and_finish_asked_twice_change_nothing(tmp_path: Path) -> None:
         assert rec.recording._window == closed and rec.recording.last_message == quiet_from
         rec.close()
         src.destroy_node()
+
+
+def _lockstep_sample(rec, k: int, skip: tuple[str, ...] = ()) -> None:
+    """Sample ``k`` (1 ms apart) as a lockstep graph sends it to the recorder: the plant's
+    three topics, the reference one sample ahead, both commands and the estimates,
+    less the topics in ``skip``."""
+    ns = k * MS
+    sends = [(c.HUB_STATE, encode_joint_state(ns, ("hub",), (0.0,), (0.0,), (0.0,))),
+             (c.PZT_SENSOR_TOPIC, encode_joint_state(ns, ("pzt",), effort=(0.1,))),
+             (c.CLOCK_TOPIC, encode_clock(ns)),
+             (c.REFERENCE, encode_joint_state(ns + MS, ("hub",), (0.2,), (0.0,))),
+             (c.TORQUE_COMMAND, encode_joint_state(ns, ("hub",), effort=(1.0,))),
+             (c.ACTUATOR_COMMAND, encode_joint_state(ns, ("pzt",), effort=(2.0,))),
+             (c.ESTIMATES, encode_joint_state(ns, ("mode_1", "converged"), (1.7, 0.0)))]
+    for topic, data in sends:
+        if topic.name not in skip:
+            rec.recorder(topic)(data)
+
+
+def _drained_within(rec, drain_s: float, wait_s: float) -> bool:
+    """Poll ``rec``'s drain for ``wait_s`` (every 10 ms): whether it closed."""
+    import time
+
+    end = time.monotonic() + wait_s
+    while time.monotonic() < end and not rec.closed:
+        rec.poll(drain_s)
+        time.sleep(0.01)
+    return rec.closed
+
+
+@pytest.mark.timeout(60)
+def test_a_lockstep_drain_ends_once_the_last_samples_messages_are_all_in(
+        tmp_path: Path) -> None:
+    """A complete lockstep bag (every stamped topic up to the last sample, the reference
+    a sample beyond it) closes after COMPLETE_QUIET_S of quiet, not after drain_s; one
+    that still waits for the estimator's last estimate, or for the shaper's reference
+    ahead of the last sample, keeps its drain_s; and an estimate that comes late, within
+    the drain, is in the bag."""
+    from flexarm_ros.bag.reader import read_run
+    from flexarm_ros.bag.recording import COMPLETE_QUIET_S, Recording
+
+    assert COMPLETE_QUIET_S < 0.3
+    rec = Recording(tmp_path / "late", 1 << 20, True, False)
+    for k in range(5):
+        _lockstep_sample(rec, k, skip=(c.ESTIMATES.name,) if k == 4 else ())
+    assert not rec.complete()
+    rec.finish(window=False)
+    assert not _drained_within(rec, 60.0, 0.5)  # 10 times the quiet: it waits on
+    rec.recorder(c.ESTIMATES)(encode_joint_state(4 * MS, ("mode_1", "converged"), (1.7, 0.0)))
+    assert rec.complete()
+    assert _drained_within(rec, 60.0, 5.0)
+    assert read_run(tmp_path / "late").counts[c.ESTIMATES.name] == 5
+
+    ahead = Recording(tmp_path / "ahead", 1 << 20, True, False)
+    for k in range(5):
+        _lockstep_sample(ahead, k, skip=(c.REFERENCE.name,) if k == 4 else ())
+    assert not ahead.complete()             # the reference stamped 4 ms is not ahead of 4 ms
+    ahead.finish(window=False)
+    assert not _drained_within(ahead, 60.0, 0.5)
+    ahead.close()
+
+    done = Recording(tmp_path / "done", 1 << 20, True, False)
+    for k in range(5):
+        _lockstep_sample(done, k)
+    assert done.complete()
+    done.finish(window=False)
+    assert _drained_within(done, 60.0, 5.0)
+    assert set(read_run(tmp_path / "done").counts.values()) == {5}
+
+
+@pytest.mark.timeout(60)
+def test_outside_lockstep_a_drain_keeps_its_quiet_time(tmp_path: Path) -> None:
+    """A driver's recording (wall time) has no last sample: its drain ends only after
+    drain_s of quiet, however complete its topics look."""
+    from flexarm_ros.bag.recording import Recording
+
+    rec = Recording(tmp_path / "wall", 1 << 20, False, False)
+    for k in range(1, 5):
+        _lockstep_sample(rec, k)
+    assert not rec.complete()
+    rec.finish(window=False)
+    assert not _drained_within(rec, 60.0, 0.5)
+    assert _drained_within(rec, 0.2, 5.0)

@@ -36,6 +36,18 @@ SAMPLE_TOPICS = {c.CLOCK_TOPIC.name, c.HUB_STATE.name, c.PZT_SENSOR_TOPIC.name}
 COMMAND_TOPICS = {c.TORQUE_COMMAND.name, c.ACTUATOR_COMMAND.name}
 """The plant's (or a driver's) per-sample topics: their stamps are the sample time t_k
 (the shaper's reference runs a sample ahead, and is not one of them)."""
+COMPLETE_QUIET_S = 0.05
+"""A lockstep drain's quiet time [s] once the bag is complete (:meth:`Recording.complete`:
+every stamped topic has come up to the last sample), instead of ``drain_s``.
+
+Every stamped topic of the contract comes once a sample (the plant's, the commands, the
+reference, the estimates), so in lockstep the recorder can tell when the last sample's
+messages are all in: what may still be on its way then is an unstamped message (the
+``converged`` flag), which comes with the estimates. The recorder's default quiet time,
+0.3 s, is for an estimator in another process that may still be working through its
+queue; a complete bag no longer waits for it. A six-process ``flexarm run pd --duration
+0.5`` took 1.71 s against 2.01 s (medians of six, taking turns, 2026-12-25), with the
+same messages in the bag."""
 
 
 class Recording:
@@ -89,6 +101,8 @@ class Recording:
         (a recorder that runs behind does not keep what came before the start, and keeps
         what came before the end)."""
         self._wall_window: tuple[int, int] | None = None
+        self._latest: dict[str, int] = {}
+        """Per stamped topic, the latest stamp written [ns] (:meth:`complete`)."""
 
     def open_window(self, length_s: float = 0.0) -> None:
         """Record from now on: samples stamped from now, on the stamps' clock (a driver's,
@@ -118,6 +132,7 @@ class Recording:
         name = topic.name
         command = name in COMMAND_TOPICS
         quiet = name == c.DIAGNOSTICS.name  # 1 Hz from every node: not what a drain waits for
+        latest = self._latest
 
         def record(data: bytes) -> None:
             if ticks and self._window is None and not self.closed:
@@ -141,6 +156,8 @@ class Recording:
             window = self._window if stamped else self._wall_window
             if window is not None and not window[0] <= ns <= window[1]:
                 return                      # before the start or after the end
+            if stamped:
+                latest[name] = ns
             try:
                 self.writer.write(name, data, ns)
             except (BagWriteError, OSError) as exc:
@@ -180,11 +197,13 @@ class Recording:
         self.last_message = time.monotonic()
 
     def poll(self, drain_s: float) -> None:
-        """Close a drain that has been quiet for ``drain_s``; else hand what arrived to the
-        helper process (if any)."""
+        """Close a drain that has been quiet for ``drain_s`` (for :data:`COMPLETE_QUIET_S`
+        once :meth:`complete`); else hand what arrived to the helper process (if any)."""
         if self.closed:
             return
-        if self.draining and time.monotonic() - self.last_message >= drain_s:
+        quiet = time.monotonic() - self.last_message
+        if self.draining and (quiet >= drain_s
+                              or (quiet >= COMPLETE_QUIET_S and self.complete())):
             self.close()
         elif isinstance(self.writer, BagWriterProcess):
             try:
@@ -207,6 +226,17 @@ class Recording:
             self.writer.close()
         except (BagWriteError, OSError) as exc:
             self.fail(exc)
+
+    def complete(self) -> bool:
+        """In lockstep, whether every stamped topic recorded has come up to the latest
+        sample time (the shaper's reference, which runs a sample ahead, beyond it): the
+        last sample's messages are all in. False before the second sample, and outside
+        lockstep (a driver's run has no last sample to wait for)."""
+        clock = self._clock_ns
+        if not clock:                       # None (not lockstep), or 0: no sample after t=0
+            return False
+        return all(ns > clock if name == c.REFERENCE.name else ns >= clock
+                   for name, ns in self._latest.items())
 
     @property
     def sample_ns(self) -> int | None:

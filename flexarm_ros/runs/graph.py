@@ -142,9 +142,10 @@ lockstep run (every node but the plant shares the recorder's process, where Fast
 delivers as it publishes, and the plant waited for its readers' acknowledgements before
 it exited; the orchestrator asks for the drain after that). The recorder's default,
 0.3 s, is for messages that come from other processes: a six-process run's estimator
-may still be working through its queue. In a grouped 30 s ``pd_appf`` run the drain was
-most of the 0.51 s from the last sample to the exit (``benchmarks/results.md``, "Whole
-commands")."""
+may still be working through its queue (a lockstep recorder closes sooner once its bag
+is complete: :data:`flexarm_ros.bag.recording.COMPLETE_QUIET_S`). In a grouped 30 s
+``pd_appf`` run the drain was most of the 0.51 s from the last sample to the exit
+(``benchmarks/results.md``, "Whole commands")."""
 SIGNED = ("plant_node", "pd_node", "ppf_node", "excitation_node", "recorder_node")
 """The nodes that hold the run's command key: the commanders sign, the plant and the
 recorder check (:mod:`flexarm_ros.ros.authority`)."""
