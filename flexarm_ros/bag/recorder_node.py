@@ -27,6 +27,12 @@ from flexarm_ros.ros.params import declare, run_node
 from flexarm_ros.ros.services import serve_trigger
 from flexarm_ros.ros.spin import executor_for, spin_until
 
+POLL_S = 0.05
+"""How often the recorder hands its batch to the helper process and looks at its drain [s]."""
+DRAIN_POLL_S = 0.01
+"""How often a drain (after ``~/finish``) is looked at [s]: the run is over, and every
+look at :data:`POLL_S` added 25 ms on average to a run's end."""
+
 
 @dataclass(frozen=True)
 class RecorderParams:
@@ -71,7 +77,8 @@ class RecorderNode(Node):
         if p.wait_start:
             self.recording.started = False                      # nothing until ~/start
             serve_trigger(self, "~/start", self._start)
-        self.create_timer(0.05, self._poll)
+        self.create_timer(POLL_S, self._poll)
+        self._drain_timer: Any = None
         self.diagnostics = Diagnostics(self, self.recording.health, self.recording.written,
                                        stamp=lambda: self.recording.sample_ns)
         self.get_logger().info(f"recording {len(c.TOPICS)} topics to {self.writer.path}")
@@ -95,8 +102,11 @@ class RecorderNode(Node):
 
     def request_finish(self) -> None:
         """Close once quiet for ``drain_s`` (a driver's: keep what is stamped before now);
-        asked again, nothing changes (:meth:`Recording.finish`)."""
+        asked again, nothing changes (:meth:`Recording.finish`). The drain is looked at
+        every :data:`DRAIN_POLL_S` from now on."""
         self.recording.finish(window=self.params.wait_start)
+        if self._drain_timer is None:
+            self._drain_timer = self.create_timer(DRAIN_POLL_S, self._poll)
 
     def _start(self) -> str:
         if not self.recording.started:   # asked again: the window stays where it opened

@@ -78,7 +78,7 @@ def _stop(procs: Mapping[str, Process], order: list[str]) -> None:
             procs[n].send_signal(sig)
         deadline = time.monotonic() + grace
         while time.monotonic() < deadline and any(procs[n].poll() is None for n in live):
-            time.sleep(POLL_S)
+            time.sleep(WATCH_POLL_S)    # at POLL_S, 50 ms of every run's end
 
 
 def child_env(domain_id: int, localhost: bool = True) -> dict[str, str]:
