@@ -14,7 +14,7 @@ from typing import Any
 
 from rclpy.node import Node
 
-from flexarm_ros.bag.recording import Recording
+from flexarm_ros.bag.recording import DRAIN_POLL_S, POLL_S, Recording
 from flexarm_ros.bag.writer import DEFAULT_CHUNK_BYTES
 from flexarm_ros.bag.writer_process import BagWriteError
 from flexarm_ros.model.paths import default_bag_root
@@ -26,12 +26,6 @@ from flexarm_ros.ros.gate import wait_for_driver
 from flexarm_ros.ros.params import declare, run_node
 from flexarm_ros.ros.services import serve_trigger
 from flexarm_ros.ros.spin import executor_for, spin_until
-
-POLL_S = 0.05
-"""How often the recorder hands its batch to the helper process and looks at its drain [s]."""
-DRAIN_POLL_S = 0.01
-"""How often a drain (after ``~/finish``) is looked at [s]: the run is over, and every
-look at :data:`POLL_S` added 25 ms on average to a run's end."""
 
 
 @dataclass(frozen=True)
@@ -102,8 +96,8 @@ class RecorderNode(Node):
 
     def request_finish(self) -> None:
         """Close once quiet for ``drain_s`` (a driver's: keep what is stamped before now);
-        asked again, nothing changes (:meth:`Recording.finish`). The drain is looked at
-        every :data:`DRAIN_POLL_S` from now on."""
+        asked again, nothing changes (:meth:`Recording.finish`); looked at every
+        ``DRAIN_POLL_S`` from now on."""
         self.recording.finish(window=self.params.wait_start)
         if self._drain_timer is None:
             self._drain_timer = self.create_timer(DRAIN_POLL_S, self._poll)

@@ -49,6 +49,13 @@ queue; a complete bag no longer waits for it. A six-process ``flexarm run pd --d
 0.5`` took 1.71 s against 2.01 s (medians of six, taking turns, 2026-12-25), with the
 same messages in the bag."""
 
+POLL_S = 0.05
+"""How often the recorder node calls :meth:`Recording.poll` [s]: hands its batch to the
+helper process, and looks at its drain."""
+DRAIN_POLL_S = 0.01
+"""How often it does once a drain has begun (``~/finish``) [s]: the run is over, and
+every look at :data:`POLL_S` added 25 ms on average to a run's end."""
+
 
 class Recording:
     """Every topic of the contract into one bag.
