@@ -142,12 +142,6 @@ def _wait_for_graph(node: Any, spin_once: Callable[[], None], nodes: list[NodeSp
                     + ("; ".join(missing) if missing else "no /plant_node/start service"))
 
 
-PLANT_TOPICS = PLANT_PUBLISHES
-"""The topics only the run's plant publishes: another publisher there is another
-plant (a graph or a replay on the same ROS domain), whose samples the run's controllers
-would answer as the plant's own."""
-
-
 UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
 """rmw's name for a remote node whose name discovery has not brought yet (its writer
 comes first)."""
@@ -156,14 +150,17 @@ NAMES_WAIT_S = 1.0
 
 
 def refuse_other_plants(node: Any, expected: dict[str, tuple[int, int]]) -> None:
-    """Raise :class:`RunError` if a plant topic of the run (``expected``, from
+    """Raise :class:`RunError` if a plant topic of the run
+    (:data:`~flexarm_ros.runs.graph.PLANT_PUBLISHES`, in ``expected`` from
     :func:`~flexarm_ros.runs.graph.expected_connections`) has more publishers than the
-    graph has, naming the others. In lockstep a controller answered a stale writer's
-    sample for step 0 instead of the plant's (seen in the tests: the run then failed
-    with "no torque command for step 0"); in realtime it would mix two plants'
-    samples. Discovery is not a promise: an intruder not yet discovered when the graph
-    is complete is not seen here."""
-    for topic in PLANT_TOPICS:
+    graph has, naming the others: only the run's plant publishes there, so another
+    publisher is another plant (a graph or a replay on the same ROS domain), whose
+    samples the run's controllers would answer as the plant's own. In lockstep a
+    controller answered a stale writer's sample for step 0 instead of the plant's (seen
+    in the tests: the run then failed with "no torque command for step 0"); in realtime
+    it would mix two plants' samples. Discovery is not a promise: an intruder not yet
+    discovered when the graph is complete is not seen here."""
+    for topic in PLANT_PUBLISHES:
         if topic not in expected:
             continue
         want = expected[topic][0]
