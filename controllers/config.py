@@ -17,9 +17,9 @@ from typing import Any
 
 from controllers.excitation import ExcitationParams
 from controllers.modal import ModalParams
-from controllers.pd import PdParams
-from controllers.ppf import PpfParams
-from controllers.reference import ReferenceParams
+from controllers.pd_params import PdParams
+from controllers.ppf_design import PpfParams
+from controllers.reference_params import ReferenceParams
 from controllers.rls_params import RlsParams
 from controllers.shapers import ShaperParams
 from flexarm_ros.model.config import (

@@ -10,7 +10,7 @@ from __future__ import annotations
 from typing import Any
 
 from controllers.node_base import ControllerNode
-from controllers.pd import PdParams
+from controllers.pd import PdParams, bound_law
 from flexarm_ros.ros import contract as c
 from flexarm_ros.ros.diagnostics import Health
 from flexarm_ros.ros.messages import hub_reference, hub_state
@@ -29,7 +29,7 @@ class PdNode(ControllerNode):
     def __init__(self, **node_kwargs: Any) -> None:
         super().__init__("pd_node", **node_kwargs)
         self.gains = declare(self, PdParams, field_values(self.config.pd), tunable=TUNABLE)
-        self._law = self.gains.law()
+        self._law = bound_law(self.gains)
         make_tunable(self, PdParams, TUNABLE, lambda: self.gains, self._retune)
         self._law(0.0, 0.0, 0.0, 0.0)             # load the compiled eq. 48 now
         self._refs: dict[int, Pair] = {}
@@ -49,7 +49,7 @@ class PdNode(ControllerNode):
 
     def _retune(self, gains: PdParams) -> None:
         """Live tuning: eq. 48 with the new gains from the next sample on."""
-        self.gains, self._law = gains, gains.law()
+        self.gains, self._law = gains, bound_law(gains)
 
     def _on_reference(self, ns: int, ref: Pair) -> None:
         self._latest_ref = ref

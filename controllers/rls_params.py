@@ -9,9 +9,12 @@ are shared.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-from controllers.rls_filters import RegressorFilters
 from flexarm_ros.model.schema import ConfigError, spec, spec_default
+
+if TYPE_CHECKING:
+    from controllers.rls_filters import RegressorFilters
 
 METHODS = ("paper", "srivc")
 """The estimators ``rls.method`` chooses between."""
@@ -114,7 +117,11 @@ class RlsParams:
 
 
 def regressor_filters(settings: RlsParams, dt: float) -> RegressorFilters:
-    """The regressor filters of eq. 71 that ``settings`` describe, at period ``dt`` [s]."""
+    """The regressor filters of eq. 71 that ``settings`` describe, at period ``dt`` [s]
+    (imported here: the filters' kernel loads numba, which reading a configuration does
+    not need)."""
+    from controllers.rls_filters import RegressorFilters
+
     return RegressorFilters(settings.modes, settings.time_scale_hz, settings.filter_pole,
                             settings.sensor_hold_order, dt)
 

@@ -124,6 +124,41 @@ def test_a_light_command_starts_without_the_heavy_packages(argv: list[str]) -> N
     assert not {m.split(".")[0] for m in modules} & set(HEAVY)
 
 
+@pytest.mark.timeout(300)
+@pytest.mark.parametrize("layout", [[], ["--grouped"]], ids=["six", "grouped"])
+def test_a_run_with_node_processes_loads_no_numba_in_the_command(
+        tmp_path: Path, layout: list[str]) -> None:
+    """``flexarm run`` validates the configuration (the FE model, the shaper, eq. 52 of
+    the PPF) and then only orchestrates: the kernels run in the nodes, forked from the
+    zygote, which has loaded them. So the command's own process never imports numba
+    (0.3 s of CPU a command here), whatever its layout but in process; the parameters
+    and designs it validates live apart from the kernels (``controllers.pd_params``,
+    ``ppf_design``, ``reference_params``, ``flexarm_ros.model.plant_model``). The run
+    itself is whole: its bag holds every sample."""
+    argv = ["run", "pd_appf", "--duration", "0.3", "--bag-dir", str(tmp_path), "--json",
+            *layout]
+    code = ("import contextlib, io, json, sys\n"
+            "from flexarm_ros.commands.cli import main\n"
+            "out = io.StringIO()\n"
+            "with contextlib.redirect_stdout(out):\n"
+            "    try:\n"
+            f"        status = main({argv!r})\n"
+            "    except SystemExit as exc:\n"
+            "        status = exc.code\n"
+            "print(json.dumps({'status': status, 'run': json.loads(out.getvalue()),\n"
+            "                  'modules': sorted(sys.modules)}))")
+    res = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True,
+                         text=True, timeout=240)
+    assert res.returncode == 0, res.stderr[-2000:]
+    got = json.loads(res.stdout.splitlines()[-1])
+    assert got["status"] in (0, None) and got["run"]["status"] == 0, got["run"]
+    assert got["run"]["layout"] == ("grouped" if layout else "processes")
+    assert got["run"]["steps"] == 300
+    modules = set(got["modules"])
+    assert "flexarm_ros.runs.orchestrator" in modules and "scipy" in modules
+    assert not {m for m in modules if m.split(".")[0] in ("numba", "llvmlite")}
+
+
 def test_what_a_run_imports_is_already_compiled_to_bytecode() -> None:
     """Every module of the venv that an in-process run imports has up-to-date bytecode on
     disk, so that no process compiles it again. These machines and their CI set

@@ -27,14 +27,16 @@ import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from flexarm_ros.model.config import PlantParams
 from flexarm_ros.model.latency import RoundTrip, percentiles_us
-from flexarm_ros.model.plant import Plant
 from flexarm_ros.model.schema import same_spec, spec, spec_default
+
+if TYPE_CHECKING:       # only named here: the summary's readers (flexarm run) load no numba
+    from flexarm_ros.model.plant import Plant
 
 INPUTS = ("torque", "voltage")
 """The plant's inputs, in the order of :data:`~flexarm_ros.model.modal.INPUTS`."""

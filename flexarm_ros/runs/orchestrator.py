@@ -26,10 +26,10 @@ from pathlib import Path
 import yaml
 
 from controllers.config import Config
-from controllers.ppf import build_ppf
+from controllers.ppf_design import build_ppf
 from controllers.shapers import build_shaper
 from flexarm_ros.bag.reader import estimator_outcome_fast, hub_span_s, message_counts
-from flexarm_ros.model.plant import build_plant_model
+from flexarm_ros.model.plant_model import build_plant_model
 from flexarm_ros.model.schema import ConfigError, build
 from flexarm_ros.ros import contract as c
 from flexarm_ros.ros.authority import check_commanders, load_key, new_key_file
