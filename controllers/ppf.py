@@ -14,6 +14,10 @@ the sensor's view of mode i and ``c`` the ratio h = c p of the collocated pair.
 The multimode condition (eq. 52), ``Omega - C^T G C > 0`` with ``C = E v^T``, is
 then checked on every flexible mode of the model, because the static part of the
 high modes counts too.
+
+The design (the gains, the participation factors, eq. 52) is
+:mod:`controllers.ppf_design`'s, and is exported here too; this module holds the
+filters and their compiled kernel.
 """
 
 from __future__ import annotations
