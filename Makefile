@@ -55,8 +55,8 @@ kernels: $(STAMP)
 demo: kernels
 	$(VENV)/bin/flexarm demo --in-process
 
-# The tests marked realtime keep to the wall clock (216 of the suite's ~1000 CPU-s, counted
-# test by test on 2026-12-25: they are not light). Where this user
+# The tests marked realtime keep to the wall clock (248 of the suite's 1100 CPU-s on
+# 2026-12-25, python benchmarks/run.py testcpu: they are not light). Where this user
 # may use SCHED_FIFO (root, or CAP_SYS_NICE: CI is root), they run under SCHED_FIFO 1
 # beside the others, which are SCHED_OTHER and cannot preempt them; their output comes
 # after the others'. Elsewhere they run afterwards, alone. Two fresh make test runs, one

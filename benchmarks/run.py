@@ -3,7 +3,7 @@
 Each figure is measured here, now; comparisons are ratios of runs made side by
 side in this one process. Pass section names to run only some of them:
 ``python benchmarks/run.py commands threads core calls graph floor realtime rtfloor scaling
-recorder profile sweep replay``.
+recorder profile sweep replay testcpu``.
 """
 
 from __future__ import annotations
@@ -38,10 +38,11 @@ import replay  # noqa: E402
 import rt_floor  # noqa: E402
 import scaling  # noqa: E402
 import scipy  # noqa: E402
+import suite_cpu  # noqa: E402
 import sweep  # noqa: E402
 
 SECTIONS = ("commands", "threads", "core", "calls", "graph", "floor", "realtime", "rtfloor",
-            "scaling", "recorder", "profile", "sweep", "replay")
+            "scaling", "recorder", "profile", "sweep", "replay", "testcpu")
 
 
 def cpu() -> str:
@@ -133,6 +134,7 @@ def main(argv: list[str]) -> int:
         "profile": lambda: profile(),
         "sweep": lambda: sweep.throughput(),
         "replay": lambda: replay.fast_replay(),
+        "testcpu": lambda: suite_cpu.measure(),
     }
     for name in chosen:
         t0 = time.perf_counter()
