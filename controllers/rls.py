@@ -37,8 +37,13 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from controllers.rls_filters import FilterMatrices, FilterState, filters_update
-from controllers.rls_params import RlsParams, regressor_filters
+from controllers.rls_filters import (
+    FilterMatrices,
+    FilterState,
+    filters_update,
+    regressor_filters,
+)
+from controllers.rls_params import RlsParams
 from controllers.rls_roots import denominator_roots
 from controllers.validation import Validation, validate
 from flexarm_ros.model.kernels import bind, kernel, record

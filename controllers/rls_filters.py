@@ -22,7 +22,7 @@ import flexarm_ros.model.scipy_start  # noqa: F401  before scipy: see it
 # isort: split
 import functools
 import math
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 import scipy.linalg
@@ -30,6 +30,9 @@ from numpy.typing import NDArray
 
 from flexarm_ros.model.discretize import zoh
 from flexarm_ros.model.kernels import kernel
+
+if TYPE_CHECKING:
+    from controllers.rls_params import RlsParams
 
 Array = NDArray[np.float64]
 
@@ -263,3 +266,9 @@ class RegressorFilters:
         z = filters_update(self.matrices, self.state, float(u_prev), float(y), self.phi,
                            self._scratch)
         return self.phi.copy(), z
+
+
+def regressor_filters(settings: RlsParams, dt: float) -> RegressorFilters:
+    """The regressor filters of eq. 71 that ``settings`` describe, at period ``dt`` [s]."""
+    return RegressorFilters(settings.modes, settings.time_scale_hz, settings.filter_pole,
+                            settings.sensor_hold_order, dt)

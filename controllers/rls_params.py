@@ -9,12 +9,8 @@ are shared.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 from flexarm_ros.model.schema import ConfigError, spec, spec_default
-
-if TYPE_CHECKING:
-    from controllers.rls_filters import RegressorFilters
 
 METHODS = ("paper", "srivc")
 """The estimators ``rls.method`` chooses between."""
@@ -113,17 +109,6 @@ class RlsParams:
         if self.r0 < self.p0:
             raise ConfigError(f"rls.r0 = {self.r0:g} is below rls.p0 = {self.p0:g}; "
                               "allowed: r0 >= p0")
-
-
-
-def regressor_filters(settings: RlsParams, dt: float) -> RegressorFilters:
-    """The regressor filters of eq. 71 that ``settings`` describe, at period ``dt`` [s]
-    (imported here: the filters' kernel loads numba, which reading a configuration does
-    not need)."""
-    from controllers.rls_filters import RegressorFilters
-
-    return RegressorFilters(settings.modes, settings.time_scale_hz, settings.filter_pole,
-                            settings.sensor_hold_order, dt)
 
 
 @dataclass(frozen=True)

@@ -49,8 +49,13 @@ from controllers.monitor import (
     slew_statistic,
     watch_slews,
 )
-from controllers.rls_filters import RegressorFilters, filters_update, zoh_and_polynomial_hold
-from controllers.rls_params import RlsParams, regressor_filters
+from controllers.rls_filters import (
+    RegressorFilters,
+    filters_update,
+    regressor_filters,
+    zoh_and_polynomial_hold,
+)
+from controllers.rls_params import RlsParams
 from controllers.rls_roots import frequencies_from_denominator, is_stable, reflect
 from controllers.srivc_kernels import (
     Sums,

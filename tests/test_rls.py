@@ -11,8 +11,8 @@ from scipy.integrate import solve_ivp
 
 from controllers.config import Config, load_config
 from controllers.rls import RlsEstimator
-from controllers.rls_filters import companion, polynomial_hold
-from controllers.rls_params import RlsParams, regressor_filters
+from controllers.rls_filters import companion, polynomial_hold, regressor_filters
+from controllers.rls_params import RlsParams
 from controllers.rls_roots import frequencies_from_denominator
 from flexarm_ros.model.discretize import zoh
 
