@@ -78,3 +78,34 @@ def whole_commands(repeats: int = 5, duration: float = 30.0) -> list[str]:
             "| real-time factor |", "|---|---|---:|---:|---:|---:|", *rows, "",
             "The real-time factor is the simulated duration over the whole command's wall "
             "time, start-up and shut-down included.", ""]
+
+
+SUITE_CASES = (("in process", ["--in-process"], None),
+               ("grouped (2 processes)", ["--grouped"], 10.0),
+               ("six processes", [], 10.0))
+"""Layout, options, ``--duration`` (None: the scenarios' 30 s). The layouts with node
+processes run 10 s scenarios, to keep the section to some ten minutes."""
+
+
+def suite_jobs(repeats: int = 3) -> list[str]:
+    """``flexarm suite paper`` (14 runs) one run at a time and two at a time, per layout;
+    the two taking turns, median of ``repeats``: what ``--jobs`` is worth, and why its
+    default is one per core in process and 1 with node processes."""
+    rows = []
+    for name, layout, duration in SUITE_CASES:
+        walls: dict[int, list[float]] = {1: [], 2: []}
+        for _ in range(repeats):
+            for jobs in (1, 2):
+                with tempfile.TemporaryDirectory() as tmp:
+                    args = ["suite", "paper", "--json", "--bag-dir", tmp, "--jobs", str(jobs),
+                            *layout, *(["--duration", f"{duration:g}"] if duration else [])]
+                    walls[jobs].append(_timed(args)[0])
+        one, two = median(walls[1]), median(walls[2])
+        rows.append(f"| {name} | {duration or 30:g} | {one:.1f} | {two:.1f} | "
+                    f"{one / two:.2f} |")
+    return ["## A suite's runs side by side (`flexarm suite paper --jobs N`)", "",
+            f"The 14 runs of the paper's suite, whole command, median of {repeats}; "
+            "`--jobs 1` and `--jobs 2` taking turns. With 2 the runs go in two Dask "
+            "workers (`flexarm_ros/runs/suite_jobs.py`).", "",
+            "| layout | scenario length [s] | --jobs 1 [s] | --jobs 2 [s] | speed-up |",
+            "|---|---:|---:|---:|---:|", *rows, ""]

@@ -3,7 +3,7 @@
 Each figure is measured here, now; comparisons are ratios of runs made side by
 side in this one process. Pass section names to run only some of them:
 ``python benchmarks/run.py commands threads core calls graph floor realtime rtfloor scaling
-recorder profile sweep replay testcpu``.
+recorder profile sweep replay testcpu suite``.
 """
 
 from __future__ import annotations
@@ -42,7 +42,7 @@ import suite_cpu  # noqa: E402
 import sweep  # noqa: E402
 
 SECTIONS = ("commands", "threads", "core", "calls", "graph", "floor", "realtime", "rtfloor",
-            "scaling", "recorder", "profile", "sweep", "replay", "testcpu")
+            "scaling", "recorder", "profile", "sweep", "replay", "testcpu", "suite")
 
 
 def cpu() -> str:
@@ -135,6 +135,7 @@ def main(argv: list[str]) -> int:
         "sweep": lambda: sweep.throughput(),
         "replay": lambda: replay.fast_replay(),
         "testcpu": lambda: suite_cpu.measure(),
+        "suite": lambda: commands.suite_jobs(),
     }
     for name in chosen:
         t0 = time.perf_counter()

@@ -18,6 +18,7 @@ import pytest
 from conftest import PAPER_YAML, REPO
 
 from flexarm_ros.commands.cli import main
+from flexarm_ros.model.paths import default_config
 from flexarm_ros.runs.processes import child_env
 
 
@@ -43,7 +44,18 @@ def dup_config(tmp_path: Path) -> Path:
     return path
 
 
-# (id, argv with {file} {dup} {tmp} placeholders, expected text of the line)
+def _bad_suite(tmp_path: Path) -> Path:
+    """A suite whose second scenario's configuration is refused: nothing runs, not even
+    the first (``flexarm suite`` checks every scenario before its first run)."""
+    (tmp_path / "bad_pd.yaml").write_text("description: a refused gain\nduration_s: 1.0\n"
+                                         "adaptive_ppf: false\noverrides:\n  pd:\n"
+                                         "    kp: -5.0\n")
+    path = tmp_path / "bad_suite.yaml"
+    path.write_text(f"scenarios: [pd, {tmp_path / 'bad_pd.yaml'}]\n")
+    return path
+
+
+# (id, argv with {file} {dup} {tmp} {bad_suite} placeholders, expected text of the line)
 CLI_CASES = [
     ("rt-priority-without-realtime", ["run", "pd", "--rt-priority", "10", "--bag-dir", "{tmp}"],
      "--rt-priority and --lock-memory keep a graph to the wall clock; allowed: with --realtime"),
@@ -80,6 +92,11 @@ CLI_CASES = [
      "--allow-commander 'my ctrl': not a node name; allowed: letters, digits and _"),
     ("suite-duration-absurd", ["suite", "paper", "--duration", "1e12", "--bag-dir",
                                "{tmp}/bags"], "at most 86400 s"),
+    ("suite-jobs-zero", ["suite", "paper", "--jobs", "0", "--in-process", "--bag-dir",
+                         "{tmp}/bags"], "--jobs 0; allowed: 1 or more runs side by side"),
+    ("suite-bad-scenario-refused-before-any-run", ["suite", "{bad_suite}", "--in-process",
+                                                   "--bag-dir", "{tmp}/bags"],
+     "scenario bad_pd: {config}: pd.kp = -5.0 is out of range; allowed: >= 0"),
     ("max-missed-without-realtime", ["run", "pd", "--in-process", "--max-missed-percent",
                                      "1", "--bag-dir", "{tmp}/bags"],
      "--max-missed-percent 1 without --realtime; allowed: with --realtime only"),
@@ -96,7 +113,8 @@ CLI_CASES = [
 def test_cli_mistakes_are_one_line_and_exit_2(capsys: pytest.CaptureFixture[str],
                                               tmp_path: Path, a_file: Path, dup_config: Path,
                                               argv: list[str], expected: str) -> None:
-    subs = {"{file}": str(a_file), "{dup}": str(dup_config), "{tmp}": str(tmp_path)}
+    subs = {"{file}": str(a_file), "{dup}": str(dup_config), "{tmp}": str(tmp_path),
+            "{bad_suite}": str(_bad_suite(tmp_path)), "{config}": str(default_config())}
 
     def fill(text: str) -> str:
         for k, v in subs.items():

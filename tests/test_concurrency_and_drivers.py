@@ -1,4 +1,5 @@
-"""Two suites at once, and the user's own hardware driver in place of plant_node."""
+"""A suite's runs side by side, two suites at once, and the user's own hardware driver in
+place of plant_node."""
 
 from __future__ import annotations
 
@@ -18,11 +19,22 @@ from flexarm_ros.runs.orchestrator import child_env
 SUITE = ["pd_appf", "zvd_p50_is_appf", "zv_p10_is", "pd"]
 
 
-def _suite(tmp: Path, name: str) -> subprocess.Popen[str]:
+def _suite(tmp: Path, name: str, jobs: int) -> subprocess.Popen[str]:
     return subprocess.Popen(
         [sys.executable, "-m", "flexarm_ros", "suite", str(tmp / "mini.yaml"),
-         "--duration", "1.5", "--in-process", "--json", "--bag-dir", str(tmp / name)],
+         "--duration", "1.5", "--in-process", "--json", "--bag-dir", str(tmp / name),
+         "--jobs", str(jobs)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _overlaps(folder: Path) -> int:
+    """How many pairs of the folder's runs stepped at the same time (the plants' own
+    start and end, ``plant_summary.json``)."""
+    spans = [(s["started_unix"], s["finished_unix"]) for s in (
+        json.loads(p.read_text()) for p in folder.glob("*/plant_summary.json"))]
+    assert len(spans) == len(SUITE), spans
+    return sum(1 for i, a in enumerate(spans) for b in spans[i + 1:]
+               if a[0] < b[1] and b[0] < a[1])
 
 
 def _values(folder: Path) -> dict[str, dict[str, np.ndarray]]:
@@ -35,15 +47,19 @@ def _values(folder: Path) -> dict[str, dict[str, np.ndarray]]:
 
 
 @pytest.mark.timeout(600)
-def test_two_suites_at_once_record_what_one_after_the_other_records(tmp_path: Path) -> None:
+def test_runs_side_by_side_record_what_one_after_the_other_records(tmp_path: Path) -> None:
+    """One suite's runs one at a time (``--jobs 1``), then two at a time in Dask workers
+    (``--jobs 2``), then two suites at once: every value of every bag the same."""
     (tmp_path / "mini.yaml").write_text(json.dumps({"scenarios": SUITE}))
     folders = {}
-    for name in ("first", "second"):                       # one after the other
-        proc = _suite(tmp_path, name)
+    for name, jobs in (("first", 1), ("second", 2)):
+        proc = _suite(tmp_path, name, jobs)
         out, err = proc.communicate(timeout=300)
         assert proc.returncode == 0, err[-2000:]
         folders[name] = Path(json.loads(out)["folder"])
-    together = {name: _suite(tmp_path, name) for name in ("a", "b")}   # at the same time
+    assert _overlaps(folders["first"]) == 0
+    assert _overlaps(folders["second"]) >= 1           # the workers' runs overlapped
+    together = {name: _suite(tmp_path, name, 1) for name in ("a", "b")}   # at the same time
     for name, proc in together.items():
         out, err = proc.communicate(timeout=300)
         assert proc.returncode == 0, err[-2000:]

@@ -62,3 +62,71 @@ def test_ctrl_c_of_a_running_graph_is_clean(tmp_path: Path, layout: list[str]) -
     # (in one process rclpy's EventsExecutor kept spinning while events kept coming,
     # and the run went on to its end: flexarm_ros.ros.spin.Waker)
     assert hub.t[-1] < 30.0, f"{hub.t[-1]:.1f} s of 60 s recorded after the Ctrl-C"
+
+
+def _dask_workers(parent: int) -> list[int]:
+    """The pids of the Dask worker processes below ``parent`` (from /proc)."""
+    children: dict[int, list[int]] = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            pid, ppid = int(stat.parent.name), int(stat.read_text().rsplit(")", 1)[1].split()[1])
+        except (OSError, ValueError, IndexError):
+            continue
+        children.setdefault(ppid, []).append(pid)
+    found, todo = [], [parent]
+    while todo:
+        for pid in children.get(todo.pop(), []):
+            todo.append(pid)
+            try:
+                if b"dask worker" in Path(f"/proc/{pid}/cmdline").read_bytes():
+                    found.append(pid)
+            except OSError:
+                pass
+    return found
+
+
+@pytest.mark.timeout(300)
+def test_ctrl_c_of_a_suite_with_runs_side_by_side_closes_every_bag(tmp_path: Path) -> None:
+    """``flexarm suite paper --jobs 2``: the runs go in Dask workers, which ignore the
+    terminal's Ctrl-C; the suite tells each to stop its run, and every bag, finished or
+    cut short, is closed (its MCAP summary written, read by the mcap library itself).
+    The workers are gone after the exit."""
+    from mcap.reader import make_reader
+
+    proc = subprocess.Popen([sys.executable, "-m", "flexarm_ros", "suite", "paper",
+                             "--in-process", "--jobs", "2", "--bag-dir", str(tmp_path)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            cwd=REPO, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 180
+        while time.monotonic() < deadline:    # two runs under way, one well into its bag
+            bags = sorted(tmp_path.glob("*/*/*.mcap"), key=lambda p: p.stat().st_size)
+            if len(bags) >= 2 and bags[-1].stat().st_size > 300_000:
+                break
+            time.sleep(0.1)
+        else:
+            raise AssertionError("the suite never recorded two runs")
+        workers = _dask_workers(proc.pid)
+        assert len(workers) == 2, workers
+        os.killpg(proc.pid, signal.SIGINT)                # the terminal's Ctrl-C
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    err = re.sub(r"[^\n]*\r", "", err)
+    assert proc.returncode == 1, err
+    assert "interrupted" in err and "Traceback" not in err, err
+    deadline = time.monotonic() + 30
+    while any(Path(f"/proc/{pid}").exists() for pid in workers) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not [pid for pid in workers if Path(f"/proc/{pid}").exists()], "a worker outlived it"
+    spans = {}
+    for bag in tmp_path.glob("*/*/*.mcap"):
+        with bag.open("rb") as f:
+            summary = make_reader(f).get_summary()
+        assert summary is not None and summary.statistics is not None, f"{bag}: not closed"
+        stats = summary.statistics
+        spans[bag.parent.name] = (stats.message_end_time - stats.message_start_time) / 1e9
+    assert len(spans) >= 2, spans
+    assert min(spans.values()) < 29.0, spans        # a run cut short, and its bag closed

@@ -19,6 +19,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="run each graph in one process (faster on small machines)")
     parser.add_argument("--duration", type=float, default=None, metavar="S",
                         help="simulated seconds per scenario (default: the scenario's)")
+    suite_cmd.add_jobs(parser)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -27,7 +28,8 @@ def run(args: argparse.Namespace) -> int:
     print()
     status, folder = suite_cmd.run_suite(argparse.Namespace(
         suite="paper", config=None, duration=args.duration, bag_dir=None,
-        in_process=args.in_process, grouped=False, plant="paper", json=False))
+        in_process=args.in_process, grouped=False, plant="paper", json=False,
+        jobs=args.jobs))
     report = build_report([folder], folder / "report")
     print(f"report: {report}")
     return status

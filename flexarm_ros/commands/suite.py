@@ -13,9 +13,9 @@ from flexarm_ros.commands.paths import output_dir
 from flexarm_ros.commands.run import PLANTS, add_common
 from flexarm_ros.model.paths import default_bag_root, default_config
 from flexarm_ros.model.schema import UsageError
-from flexarm_ros.runs import orchestrator
 from flexarm_ros.runs.orchestrator import RunRequest
 from flexarm_ros.runs.scenarios import MAX_DURATION_S, load_suite
+from flexarm_ros.runs.suite_jobs import Finished, default_jobs, run_all
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -23,6 +23,26 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("suite", help="a name from config/suites (the paper's: paper), or a "
                                       ".yaml path")
     add_common(parser)
+    add_jobs(parser)
+
+
+def add_jobs(parser: argparse.ArgumentParser) -> None:
+    """``--jobs N`` (``flexarm suite`` and ``flexarm demo``)."""
+    parser.add_argument("--jobs", type=int, default=None, metavar="N",
+                        help="runs side by side, each in a worker process (default: one "
+                             "per core with --in-process, else 1)")
+
+
+def check_jobs(jobs: int | None) -> None:
+    """``--jobs`` is at least 1 (None: the default).
+
+    Raises
+    ------
+    UsageError
+        In one line, else.
+    """
+    if jobs is not None and jobs < 1:
+        raise UsageError(f"--jobs {jobs}; allowed: 1 or more runs side by side")
 
 
 def suite_dir(root: Path, suite: str, plant: str) -> Path:
@@ -42,19 +62,32 @@ def run_suite(args: argparse.Namespace) -> tuple[int, Path]:
     if args.duration is not None and not 0 < args.duration <= MAX_DURATION_S:
         raise UsageError(f"--duration {args.duration:g}; allowed: > 0 s and at most "
                          f"{MAX_DURATION_S:g} s (a day)")
+    jobs = getattr(args, "jobs", None)
+    check_jobs(jobs)
+    for sc in suite.scenarios:          # every configuration refused before any run
+        sc.config(base_config, PLANTS[args.plant])
     folder = suite_dir(output_dir(args.bag_dir or default_bag_root(), "--bag-dir"),
                        Path(args.suite).stem, args.plant)
-    results = []
-    bar = tqdm(suite.scenarios, unit="run", disable=args.json)
-    for sc in bar:
-        bar.set_description(sc.name)
-        request = RunRequest(scenario=sc, base_config=base_config,
-                             bag_root=folder, duration_s=args.duration,
-                             in_process=args.in_process, grouped=args.grouped,
-                             overrides=PLANTS[args.plant],
-                             run_id=sc.name)
-        results.append(orchestrator.run(request))
-    bar.close()
+    requests = [RunRequest(scenario=sc, base_config=base_config, bag_root=folder,
+                           duration_s=args.duration, in_process=args.in_process,
+                           grouped=args.grouped, overrides=PLANTS[args.plant],
+                           run_id=sc.name)
+                for sc in suite.scenarios]
+    jobs = jobs or default_jobs(args.in_process, len(requests))
+    bar = tqdm(total=len(requests), unit="run", disable=args.json)
+    bar.set_description(suite.scenarios[0].name if jobs == 1 and requests else "")
+
+    def finished(f: Finished) -> None:
+        bar.update(1)
+        if jobs == 1 and f.index + 1 < len(requests):
+            bar.set_description(suite.scenarios[f.index + 1].name)    # the next to run
+        else:
+            bar.set_description(f"{f.result.scenario} done")
+
+    try:
+        results = run_all(requests, jobs, finished)
+    finally:
+        bar.close()
     summary = {"suite": args.suite, "plant": args.plant, "config": str(base_config),
                "folder": str(folder),
                "runs": [r.as_dict() for r in results]}
