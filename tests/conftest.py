@@ -144,6 +144,20 @@ def proc_table() -> dict[int, tuple[int, int, list[str]]]:
     return out
 
 
+def dask_workers(parent: int) -> list[int]:
+    """The pids of the Dask worker processes below ``parent`` (a suite with ``--jobs``)."""
+    table = proc_table()
+    found, todo = [], [parent]
+    while todo:
+        below = todo.pop()
+        for pid, (ppid, _, argv) in table.items():
+            if ppid == below:
+                todo.append(pid)
+                if argv[:2] == ["dask", "worker"]:
+                    found.append(pid)
+    return found
+
+
 def _left_behind(mark: str) -> list[tuple[int, str]]:
     """(pid, command line) of the live processes, other than this one, with ``mark``."""
     found = []

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import dask_workers
 
 from flexarm_ros.bag.reader import read_run
 from flexarm_ros.runs.domains import allocate_domain
@@ -73,6 +74,43 @@ def test_runs_side_by_side_record_what_one_after_the_other_records(tmp_path: Pat
             for key, values in series.items():
                 np.testing.assert_array_equal(values, other[scenario][key],
                                               err_msg=f"{name} {scenario} {key}")
+
+
+@pytest.mark.timeout(300)
+def test_a_worker_that_dies_fails_its_run_and_the_others_go_on(tmp_path: Path) -> None:
+    """``--jobs 2``: a worker process killed under its run (as a crash or the OOM killer
+    would) fails that run, once, with the reason; the suite's other runs all end well."""
+    import os
+    import signal
+    import time
+
+    (tmp_path / "mini.yaml").write_text(json.dumps({"scenarios": SUITE}))
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "flexarm_ros", "suite", str(tmp_path / "mini.yaml"),
+         "--duration", "30", "--in-process", "--json", "--jobs", "2", "--bag-dir",
+         str(tmp_path)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        start_new_session=True)
+    try:
+        deadline = time.monotonic() + 180
+        while time.monotonic() < deadline:            # both workers well into a run
+            bags = list(tmp_path.glob("*/*/*.mcap"))
+            if len(bags) >= 2 and min(b.stat().st_size for b in bags) > 200_000:
+                break
+            time.sleep(0.05)
+        else:
+            raise AssertionError("the suite never recorded two runs")
+        os.kill(dask_workers(proc.pid)[0], signal.SIGKILL)
+        out, err = proc.communicate(timeout=240)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == 1, err[-2000:]
+    runs = json.loads(out)["runs"]
+    assert sorted(r["scenario"] for r in runs) == sorted(SUITE)
+    died = [r for r in runs if r["status"] != 0]
+    assert [r["reason"] for r in died] == ["the worker process running it died"], runs
+    assert "exists" not in err and "Traceback" not in err, err[-2000:]
 
 
 DRIVER = textwrap.dedent('''

@@ -13,7 +13,7 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import REPO
+from conftest import REPO, dask_workers, gone
 
 from flexarm_ros.bag.reader import read_run
 from flexarm_ros.ros import contract as c
@@ -64,27 +64,6 @@ def test_ctrl_c_of_a_running_graph_is_clean(tmp_path: Path, layout: list[str]) -
     assert hub.t[-1] < 30.0, f"{hub.t[-1]:.1f} s of 60 s recorded after the Ctrl-C"
 
 
-def _dask_workers(parent: int) -> list[int]:
-    """The pids of the Dask worker processes below ``parent`` (from /proc)."""
-    children: dict[int, list[int]] = {}
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            pid, ppid = int(stat.parent.name), int(stat.read_text().rsplit(")", 1)[1].split()[1])
-        except (OSError, ValueError, IndexError):
-            continue
-        children.setdefault(ppid, []).append(pid)
-    found, todo = [], [parent]
-    while todo:
-        for pid in children.get(todo.pop(), []):
-            todo.append(pid)
-            try:
-                if b"dask worker" in Path(f"/proc/{pid}/cmdline").read_bytes():
-                    found.append(pid)
-            except OSError:
-                pass
-    return found
-
-
 @pytest.mark.timeout(300)
 def test_ctrl_c_of_a_suite_with_runs_side_by_side_closes_every_bag(tmp_path: Path) -> None:
     """``flexarm suite paper --jobs 2``: the runs go in Dask workers, which ignore the
@@ -106,7 +85,7 @@ def test_ctrl_c_of_a_suite_with_runs_side_by_side_closes_every_bag(tmp_path: Pat
             time.sleep(0.1)
         else:
             raise AssertionError("the suite never recorded two runs")
-        workers = _dask_workers(proc.pid)
+        workers = dask_workers(proc.pid)
         assert len(workers) == 2, workers
         os.killpg(proc.pid, signal.SIGINT)                # the terminal's Ctrl-C
         _, err = proc.communicate(timeout=120)
@@ -117,10 +96,7 @@ def test_ctrl_c_of_a_suite_with_runs_side_by_side_closes_every_bag(tmp_path: Pat
     err = re.sub(r"[^\n]*\r", "", err)
     assert proc.returncode == 1, err
     assert "interrupted" in err and "Traceback" not in err, err
-    deadline = time.monotonic() + 30
-    while any(Path(f"/proc/{pid}").exists() for pid in workers) and time.monotonic() < deadline:
-        time.sleep(0.1)
-    assert not [pid for pid in workers if Path(f"/proc/{pid}").exists()], "a worker outlived it"
+    assert not gone(workers, 30.0), "a worker outlived the suite"
     spans = {}
     for bag in tmp_path.glob("*/*/*.mcap"):
         with bag.open("rb") as f:

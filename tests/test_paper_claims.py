@@ -1,6 +1,7 @@
 """The paper's claims, checked on the bags of `flexarm suite paper` (both plants).
 
-The two suites run at the same time, in process, each on its own ROS domain:
+The two suites run at the same time, in process, each on its own ROS domain, each one
+run at a time (``--jobs 1``: two runs at once already fill this machine's two cores):
 28 runs of 30 s. The claims are read from the bags, as `flexarm report` reads them.
 """
 
@@ -27,7 +28,7 @@ def suites(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict[str, Bag]
     root = tmp_path_factory.mktemp("suites")
     procs = {plant: subprocess.Popen(
         [sys.executable, "-m", "flexarm_ros", "suite", "paper", "--plant", plant,
-         "--in-process", "--json", "--bag-dir", str(root / plant)],
+         "--in-process", "--jobs", "1", "--json", "--bag-dir", str(root / plant)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         for plant in ("paper", "full")}
     out = {}

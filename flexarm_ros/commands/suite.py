@@ -13,7 +13,7 @@ from flexarm_ros.commands.paths import output_dir
 from flexarm_ros.commands.run import PLANTS, add_common
 from flexarm_ros.model.paths import default_bag_root, default_config
 from flexarm_ros.model.schema import UsageError
-from flexarm_ros.runs.orchestrator import RunRequest
+from flexarm_ros.runs.orchestrator import RunRequest, check
 from flexarm_ros.runs.scenarios import MAX_DURATION_S, load_suite
 from flexarm_ros.runs.suite_jobs import Finished, default_jobs, run_all
 
@@ -30,7 +30,7 @@ def add_jobs(parser: argparse.ArgumentParser) -> None:
     """``--jobs N`` (``flexarm suite`` and ``flexarm demo``)."""
     parser.add_argument("--jobs", type=int, default=None, metavar="N",
                         help="runs side by side, each in a worker process (default: one "
-                             "per core with --in-process, else 1)")
+                             "per core with --in-process or --grouped, else 1)")
 
 
 def check_jobs(jobs: int | None) -> None:
@@ -64,8 +64,6 @@ def run_suite(args: argparse.Namespace) -> tuple[int, Path]:
                          f"{MAX_DURATION_S:g} s (a day)")
     jobs = getattr(args, "jobs", None)
     check_jobs(jobs)
-    for sc in suite.scenarios:          # every configuration refused before any run
-        sc.config(base_config, PLANTS[args.plant])
     folder = suite_dir(output_dir(args.bag_dir or default_bag_root(), "--bag-dir"),
                        Path(args.suite).stem, args.plant)
     requests = [RunRequest(scenario=sc, base_config=base_config, bag_root=folder,
@@ -73,7 +71,9 @@ def run_suite(args: argparse.Namespace) -> tuple[int, Path]:
                            grouped=args.grouped, overrides=PLANTS[args.plant],
                            run_id=sc.name)
                 for sc in suite.scenarios]
-    jobs = jobs or default_jobs(args.in_process, len(requests))
+    for request in requests:            # every run refused before the first one starts
+        check(request)
+    jobs = jobs or default_jobs(args.in_process, args.grouped, len(requests))
     bar = tqdm(total=len(requests), unit="run", disable=args.json)
     bar.set_description(suite.scenarios[0].name if jobs == 1 and requests else "")
 

@@ -22,6 +22,7 @@ import json
 import os
 import time
 from pathlib import Path
+from typing import Any
 
 import yaml
 
@@ -71,8 +72,19 @@ def _check_scheduling(request: RunRequest) -> None:
         build(SchedulingParams, values, name)
 
 
-def plan(request: RunRequest) -> Plan:
-    """Validate the request, then create the bag directory and its ``config.yaml``."""
+def check(request: RunRequest) -> tuple[Config, float, dict[str, Any]]:
+    """Validate the request as :func:`run` does before it creates anything: its
+    configuration (the scenario's and the request's overrides merged), the duration [s],
+    and those overrides. ``flexarm suite`` checks each of its runs so before the first.
+
+    Raises
+    ------
+    ConfigError
+        In one line: what is wrong, and what is allowed.
+    """
+    if request.in_process and request.grouped:
+        raise ConfigError("--grouped is a layout of separate processes; allowed: "
+                          "--grouped or --in-process, not both")
     sc = request.scenario
     rate = request.rate_hz
     extra = dict(request.overrides)
@@ -94,6 +106,14 @@ def plan(request: RunRequest) -> Plan:
     duration = request.duration_s if request.duration_s is not None else sc.duration_s
     if not duration > 0:
         raise ConfigError(f"--duration {duration}; allowed: > 0 s")
+    return cfg, duration, extra
+
+
+def plan(request: RunRequest) -> Plan:
+    """Validate the request (:func:`check`), then create the bag directory and its
+    ``config.yaml``."""
+    sc = request.scenario
+    cfg, duration, extra = check(request)
     run_id = request.run_id or f"{sc.name}-{time.strftime('%Y%m%d-%H%M%S')}-{os.getpid()}"
     bag_dir = Path(request.bag_root) / run_id
     if bag_dir.exists():
@@ -129,9 +149,6 @@ def run(request: RunRequest, progress: Progress | None = None) -> RunResult:
     ConfigError
         For bad configuration or usage, before any bag is created.
     """
-    if request.in_process and request.grouped:
-        raise ConfigError("--grouped is a layout of separate processes; allowed: "
-                          "--grouped or --in-process, not both")
     # A run of ours gets a private domain; with a driver, the graph joins the driver's
     # (ROS_DOMAIN_ID of the environment, as any ROS node would).
     lease = (_EnvironmentDomain() if request.external_plant

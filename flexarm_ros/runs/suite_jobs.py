@@ -20,6 +20,8 @@ import os
 import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
 
 from flexarm_ros.runs import orchestrator
 from flexarm_ros.runs.request import RunRequest, RunResult
@@ -31,14 +33,18 @@ _STOP = threading.Event()
 """Set in a worker process by :func:`_stop_runs`: its run stops at its next progress."""
 
 
-def default_jobs(in_process: bool, runs: int) -> int:
-    """How many runs go side by side unless ``--jobs`` says: in process, one per core
-    (a run keeps one core busy and its bag writer part of another); with node processes,
-    one (a run's processes already keep both cores of this machine busy:
-    ``benchmarks/results.md``, "A suite's runs side by side")."""
+def default_jobs(in_process: bool, grouped: bool, runs: int) -> int:
+    """How many runs go side by side unless ``--jobs`` says: one per core in process and
+    grouped, one with six processes (at most one per run).
+
+    The paper's suite on 2 cores, whole command, median of 3 taking turns
+    (``benchmarks/results.md``, "A suite's runs side by side", 2026-12-25): in process
+    (30 s runs) 58.4 s one at a time, 48.7 s two at a time; grouped (10 s runs) 47.2 s
+    and 35.9 s; six processes 127.1 s and 152.5 s (a run's six processes already keep
+    both cores busy, and two runs' twelve wait for each other's round trips)."""
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (
         os.cpu_count() or 1)
-    return max(1, min(runs, cores if in_process else 1))
+    return max(1, min(runs, cores if in_process or grouped else 1))
 
 
 @dataclass(frozen=True)
@@ -75,6 +81,21 @@ def _task(request: RunRequest) -> RunResult | None:
         return None
 
 
+def lost(request: RunRequest) -> RunResult:
+    """The result of a run whose worker process died under it (a crash, the OOM killer):
+    failed, and not run again (a second run would find its bag directory taken; the
+    cluster's ``allowed-failures`` is 0). Its bag holds what its recorder wrote."""
+    from flexarm_ros.runs.orchestrator import check
+
+    cfg, _, _ = check(request)
+    layout = ("in-process" if request.in_process else
+              "grouped" if request.grouped else "processes")
+    return RunResult(request.scenario.name, 1, "the worker process running it died",
+                     str(Path(request.bag_root) / (request.run_id or request.scenario.name)),
+                     str(Path(request.base_config).resolve()), layout, "lockstep",
+                     cfg.plant.rate_hz)
+
+
 def run_all(requests: Sequence[RunRequest], jobs: int,
             done: Callable[[Finished], None] = lambda _f: None) -> list[RunResult]:
     """Run ``requests``, ``jobs`` at a time; return their results in order. ``done`` is
@@ -86,6 +107,8 @@ def run_all(requests: Sequence[RunRequest], jobs: int,
         On a Ctrl-C, once every run under way has stopped and closed its bag.
     ConfigError
         A run's configuration refused, once the runs under way have stopped.
+
+    A run whose worker dies is reported failed (:func:`lost`); the others go on.
     """
     if jobs <= 1 or len(requests) <= 1:
         results = []
@@ -93,20 +116,40 @@ def run_all(requests: Sequence[RunRequest], jobs: int,
             results.append(orchestrator.run(request))
             done(Finished(i, results[-1]))
         return results
-    from distributed import as_completed, wait
+    import dask
+    from distributed import KilledWorker, as_completed, wait
 
     from flexarm_ros.runs.sweep.engine import client, quiet_on_ctrl_c
 
     out: list[RunResult | None] = [None] * len(requests)
-    with quiet_on_ctrl_c(), client(None, min(jobs, len(requests)), warm) as c:
-        futures = [c.submit(_task, r, pure=False) for r in requests]
-        index = {f.key: i for i, f in enumerate(futures)}
+    workers = min(jobs, len(requests))
+    with quiet_on_ctrl_c(), dask.config.set({"distributed.scheduler.allowed-failures": 0}), \
+            client(None, workers, warm) as c:
+        # a run is submitted as another ends, so that a worker holds only the run under
+        # way: a worker that dies takes no waiting run with it, and a stop has none left
+        index: dict[str, int] = {}
+        futures = []
+
+        def submit(i: int) -> Any:
+            future = c.submit(_task, requests[i], pure=False)
+            index[future.key] = i
+            futures.append(future)
+            return future
+
+        pending = iter(range(workers, len(requests)))
+        running = as_completed([submit(i) for i in range(workers)])
         try:
-            for future in as_completed(futures):
-                result = future.result()
+            for future in running:
+                i = index[future.key]
+                try:
+                    result = future.result()
+                except KilledWorker:
+                    result = lost(requests[i])
                 if result is not None:
-                    out[index[future.key]] = result
-                    done(Finished(index[future.key], result))
+                    out[i] = result
+                    done(Finished(i, result))
+                if (nxt := next(pending, None)) is not None:
+                    running.add(submit(nxt))
         except BaseException:
             c.run(_stop_runs, on_error="ignore")     # each run closes its bag
             wait(futures, timeout=STOP_WAIT_S)
