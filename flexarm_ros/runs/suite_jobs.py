@@ -41,7 +41,9 @@ def default_jobs(in_process: bool, grouped: bool, runs: int) -> int:
     (``benchmarks/results.md``, "A suite's runs side by side", 2026-12-25): in process
     (30 s runs) 58.4 s one at a time, 48.7 s two at a time; grouped (10 s runs) 47.2 s
     and 35.9 s; six processes 127.1 s and 152.5 s (a run's six processes already keep
-    both cores busy, and two runs' twelve wait for each other's round trips)."""
+    both cores busy, and two runs' twelve wait for each other's round trips). In process
+    the gain moves with the machine: four more rounds the same morning, medians 50.5 s
+    and 49.6 s (two at a time never more than a second slower)."""
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (
         os.cpu_count() or 1)
     return max(1, min(runs, cores if in_process or grouped else 1))
