@@ -16,6 +16,7 @@ with what it recorded. Only then is the cluster closed.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import threading
 from collections.abc import Callable, Sequence
@@ -86,10 +87,9 @@ def _task(request: RunRequest) -> RunResult | None:
 def lost(request: RunRequest) -> RunResult:
     """The result of a run whose worker process died under it (a crash, the OOM killer):
     failed, and not run again (a second run would find its bag directory taken; the
-    cluster's ``allowed-failures`` is 0). Its bag holds what its recorder wrote."""
-    from flexarm_ros.runs.orchestrator import check
-
-    cfg, _, _ = check(request)
+    cluster's ``allowed-failures`` is 0). Its bag holds what reached it; ``flexarm bag
+    recover`` rewrites a bag left so as a complete MCAP."""
+    cfg, _, _ = orchestrator.check(request)
     layout = ("in-process" if request.in_process else
               "grouped" if request.grouped else "processes")
     return RunResult(request.scenario.name, 1, "the worker process running it died",
@@ -154,6 +154,7 @@ def run_all(requests: Sequence[RunRequest], jobs: int,
                     running.add(submit(nxt))
         except BaseException:
             c.run(_stop_runs, on_error="ignore")     # each run closes its bag
-            wait(futures, timeout=STOP_WAIT_S)
+            with contextlib.suppress(Exception):     # a run still going: the cluster's
+                wait(futures, timeout=STOP_WAIT_S)   # close ends it
             raise
     return [r for r in out if r is not None]
