@@ -84,10 +84,12 @@ def test_a_worker_that_dies_fails_its_run_and_the_others_go_on(tmp_path: Path) -
     import signal
     import time
 
+    from mcap.reader import make_reader
+
     (tmp_path / "mini.yaml").write_text(json.dumps({"scenarios": SUITE}))
     proc = subprocess.Popen(
         [sys.executable, "-m", "flexarm_ros", "suite", str(tmp_path / "mini.yaml"),
-         "--duration", "30", "--in-process", "--json", "--jobs", "2", "--bag-dir",
+         "--duration", "12", "--in-process", "--json", "--jobs", "2", "--bag-dir",
          str(tmp_path)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         start_new_session=True)
     try:
@@ -110,6 +112,11 @@ def test_a_worker_that_dies_fails_its_run_and_the_others_go_on(tmp_path: Path) -
     assert sorted(r["scenario"] for r in runs) == sorted(SUITE)
     died = [r for r in runs if r["status"] != 0]
     assert [r["reason"] for r in died] == ["the worker process running it died"], runs
+    bag = Path(died[0]["bag"])
+    assert not (bag / "command.key").exists(), "the dead run's key outlived it"
+    with next(bag.glob("*.mcap")).open("rb") as f:      # what reached it, closed by its
+        summary = make_reader(f).get_summary()          # writer's process (mcap's reader)
+    assert summary is not None and summary.statistics.message_count > 1000, summary
     assert "exists" not in err and "Traceback" not in err, err[-2000:]
 
 

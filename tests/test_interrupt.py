@@ -50,6 +50,7 @@ def test_ctrl_c_of_a_running_graph_is_clean(tmp_path: Path, layout: list[str]) -
     assert "interrupted" in err and "Traceback" not in err and "[FATAL]" not in err, err
     assert "Failed to publish log message" not in err, err
     (bag,) = [p for p in tmp_path.iterdir() if p.is_dir()]
+    assert not (bag / "command.key").exists(), "the run's key outlived it"
     for log in (bag / "logs").glob("*.log"):
         text = log.read_text()
         assert "[FATAL]" not in text and "Traceback" not in text, f"{log.name}:\n{text}"
@@ -102,6 +103,7 @@ def test_ctrl_c_of_a_suite_with_runs_side_by_side_closes_every_bag(tmp_path: Pat
         with bag.open("rb") as f:
             summary = make_reader(f).get_summary()
         assert summary is not None and summary.statistics is not None, f"{bag}: not closed"
+        assert not (bag.parent / "command.key").exists(), f"{bag.parent}: its key outlived it"
         stats = summary.statistics
         spans[bag.parent.name] = (stats.message_end_time - stats.message_start_time) / 1e9
     assert len(spans) >= 2, spans

@@ -174,6 +174,9 @@ def run(request: RunRequest, progress: Progress | None = None) -> RunResult:
             # the wall time it really ran: start-up included, the plant's own if it wrote it
             summary, wall = read_summary(p.summary_file), time.monotonic() - started
             failure = exc
+        except BaseException:                          # a Ctrl-C: the key dies with it too
+            (p.bag_dir / KEY_FILE).unlink(missing_ok=True)
+            raise
     result.steps = summary.steps
     result.sim_time_s = result.steps / p.rate_hz
     result.wall_s = summary.wall_s or wall              # the plant's own start-to-end

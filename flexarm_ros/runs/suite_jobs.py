@@ -90,10 +90,11 @@ def lost(request: RunRequest) -> RunResult:
     cluster's ``allowed-failures`` is 0). Its bag holds what reached it; ``flexarm bag
     recover`` rewrites a bag left so as a complete MCAP."""
     cfg, _, _ = orchestrator.check(request)
+    bag = Path(request.bag_root) / (request.run_id or request.scenario.name)
+    (bag / orchestrator.KEY_FILE).unlink(missing_ok=True)      # the run's key dies with it
     layout = ("in-process" if request.in_process else
               "grouped" if request.grouped else "processes")
-    return RunResult(request.scenario.name, 1, "the worker process running it died",
-                     str(Path(request.bag_root) / (request.run_id or request.scenario.name)),
+    return RunResult(request.scenario.name, 1, "the worker process running it died", str(bag),
                      str(Path(request.base_config).resolve()), layout, "lockstep",
                      cfg.plant.rate_hz)
 
