@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import dask_workers
+from conftest import dask_workers, proc_table
 
 from flexarm_ros.bag.reader import read_run
 from flexarm_ros.runs.domains import allocate_domain
@@ -76,6 +76,20 @@ def test_runs_side_by_side_record_what_one_after_the_other_records(tmp_path: Pat
                                               err_msg=f"{name} {scenario} {key}")
 
 
+def _worker_well_into_a_run(suite: int) -> int | None:
+    """A Dask worker of the suite ``suite`` whose run is under way with 200 kB in its bag:
+    the worker's child that writes the bag (an in-process run's writer process, ``python
+    -m flexarm_ros.bag.writer_process DIR ...``) lives as long as the run."""
+    table = proc_table()
+    for worker in dask_workers(suite):
+        for _pid, (ppid, _, argv) in table.items():
+            if ppid == worker and "flexarm_ros.bag.writer_process" in argv:
+                bag = Path(argv[argv.index("flexarm_ros.bag.writer_process") + 1])
+                if sum(f.stat().st_size for f in bag.glob("*.mcap")) > 200_000:
+                    return worker
+    return None
+
+
 @pytest.mark.timeout(300)
 def test_a_worker_that_dies_fails_its_run_and_the_others_go_on(tmp_path: Path) -> None:
     """``--jobs 2``: a worker process killed under its run (as a crash or the OOM killer
@@ -94,14 +108,10 @@ def test_a_worker_that_dies_fails_its_run_and_the_others_go_on(tmp_path: Path) -
         start_new_session=True)
     try:
         deadline = time.monotonic() + 180
-        while time.monotonic() < deadline:            # both workers well into a run
-            bags = list(tmp_path.glob("*/*/*.mcap"))
-            if len(bags) >= 2 and min(b.stat().st_size for b in bags) > 200_000:
-                break
+        while (victim := _worker_well_into_a_run(proc.pid)) is None:
+            assert time.monotonic() < deadline, "no worker ever got well into a run"
             time.sleep(0.05)
-        else:
-            raise AssertionError("the suite never recorded two runs")
-        os.kill(dask_workers(proc.pid)[0], signal.SIGKILL)
+        os.kill(victim, signal.SIGKILL)
         out, err = proc.communicate(timeout=240)
     finally:
         if proc.poll() is None:
