@@ -30,3 +30,25 @@ def test_the_progress_bar_follows_the_run(tmp_path: Path, mode: list[str]) -> No
     # never went back
     assert 1.0 <= max(shown) <= DURATION_S, shown
     assert shown == sorted(shown), shown
+
+
+@pytest.mark.timeout(300)
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_a_suites_bar_names_the_runs_under_way(tmp_path: Path, jobs: int) -> None:
+    """``flexarm suite``'s bar counts the runs that ended and names those under way: two
+    at a time with ``--jobs 2``, one at a time with ``--jobs 1``, each scenario shown."""
+    import json
+
+    scenarios = ["pd", "pd_appf", "zv_p10_is", "zvd_p50_is"]
+    (tmp_path / "mini.yaml").write_text(json.dumps({"scenarios": scenarios}))
+    run = subprocess.run([sys.executable, "-m", "flexarm_ros", "suite",
+                          str(tmp_path / "mini.yaml"), "--duration", "0.5", "--in-process",
+                          "--jobs", str(jobs), "--bag-dir", str(tmp_path)],
+                         capture_output=True, text=True, timeout=240, cwd=REPO)
+    assert run.returncode == 0, run.stderr[-2000:]
+    shown = [m.group(1).strip() for line in re.split(r"[\r\n]", run.stderr)
+             if (m := re.match(r"^([\w, ]*):\s+\d+%\|", line))]
+    under_way = [set(d.split(", ")) for d in shown if d]
+    assert set().union(*under_way) == set(scenarios), shown
+    assert max(len(u) for u in under_way) == jobs, shown
+    assert re.search(r"4/4 \[", run.stderr), run.stderr[-2000:]

@@ -75,17 +75,19 @@ def run_suite(args: argparse.Namespace) -> tuple[int, Path]:
         check(request)
     jobs = jobs or default_jobs(args.in_process, args.grouped, len(requests))
     bar = tqdm(total=len(requests), unit="run", disable=args.json)
-    bar.set_description(suite.scenarios[0].name if jobs == 1 and requests else "")
+    running: list[str] = []         # the bar names the runs under way
+
+    def begun(i: int) -> None:
+        running.append(requests[i].scenario.name)
+        bar.set_description(", ".join(running))
 
     def finished(f: Finished) -> None:
+        running.remove(f.result.scenario)
+        bar.set_description(", ".join(running), refresh=False)
         bar.update(1)
-        if jobs == 1 and f.index + 1 < len(requests):
-            bar.set_description(suite.scenarios[f.index + 1].name)    # the next to run
-        else:
-            bar.set_description(f"{f.result.scenario} done")
 
     try:
-        results = run_all(requests, jobs, finished)
+        results = run_all(requests, jobs, finished, begun)
     finally:
         bar.close()
     summary = {"suite": args.suite, "plant": args.plant, "config": str(base_config),

@@ -100,9 +100,11 @@ def lost(request: RunRequest) -> RunResult:
 
 
 def run_all(requests: Sequence[RunRequest], jobs: int,
-            done: Callable[[Finished], None] = lambda _f: None) -> list[RunResult]:
-    """Run ``requests``, ``jobs`` at a time; return their results in order. ``done`` is
-    called as each ends. With ``jobs`` 1 they run here, one after the other.
+            done: Callable[[Finished], None] = lambda _f: None,
+            begun: Callable[[int], None] = lambda _i: None) -> list[RunResult]:
+    """Run ``requests``, ``jobs`` at a time; return their results in order. ``begun(i)``
+    is called as run ``i`` goes to a worker (here: as it starts), ``done`` as each ends.
+    With ``jobs`` 1 they run here, one after the other.
 
     Raises
     ------
@@ -116,6 +118,7 @@ def run_all(requests: Sequence[RunRequest], jobs: int,
     if jobs <= 1 or len(requests) <= 1:
         results = []
         for i, request in enumerate(requests):
+            begun(i)
             results.append(orchestrator.run(request))
             done(Finished(i, results[-1]))
         return results
@@ -134,6 +137,7 @@ def run_all(requests: Sequence[RunRequest], jobs: int,
         futures = []
 
         def submit(i: int) -> Any:
+            begun(i)
             future = c.submit(_task, requests[i], pure=False)
             index[future.key] = i
             futures.append(future)
