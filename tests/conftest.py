@@ -4,13 +4,15 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import signal
 import subprocess
 import sys
 import time
 import uuid
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import TypeVar
 
 import pytest
 
@@ -142,6 +144,29 @@ def proc_table() -> dict[int, tuple[int, int, list[str]]]:
             continue
         out[int(entry.name)] = (int(fields[1]), int(fields[3]), argv)
     return out
+
+
+T = TypeVar("T")
+
+
+def flexarm_while(args: list[str], act: Callable[[subprocess.Popen[str]], T],
+                  timeout_s: float = 240.0) -> tuple[T, int, str, str]:
+    """Start ``python -m flexarm_ros ARGS`` in a session of its own (as a terminal starts a
+    job), call ``act(proc)`` while it runs (to wait for a moment and then signal it), and
+    wait up to ``timeout_s`` for the end: what ``act`` returned, the exit status, stdout,
+    and stderr without the progress bar's redraws. The session is killed if it is still
+    there, whatever failed."""
+    proc = subprocess.Popen([sys.executable, "-m", "flexarm_ros", *args],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            cwd=REPO, start_new_session=True)
+    try:
+        acted = act(proc)
+        out, err = proc.communicate(timeout=timeout_s)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    return acted, proc.returncode, out, re.sub(r"[^\n]*\r", "", err)
 
 
 def dask_workers(parent: int) -> list[int]:

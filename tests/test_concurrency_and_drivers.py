@@ -4,14 +4,17 @@ place of plant_node."""
 from __future__ import annotations
 
 import json
+import os
+import signal
 import subprocess
 import sys
 import textwrap
+import time
 from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import dask_workers, proc_table
+from conftest import dask_workers, flexarm_while, proc_table
 
 from flexarm_ros.bag.reader import read_run
 from flexarm_ros.runs.domains import allocate_domain
@@ -94,30 +97,20 @@ def _worker_well_into_a_run(suite: int) -> int | None:
 def test_a_worker_that_dies_fails_its_run_and_the_others_go_on(tmp_path: Path) -> None:
     """``--jobs 2``: a worker process killed under its run (as a crash or the OOM killer
     would) fails that run, once, with the reason; the suite's other runs all end well."""
-    import os
-    import signal
-    import time
-
     from mcap.reader import make_reader
 
-    (tmp_path / "mini.yaml").write_text(json.dumps({"scenarios": SUITE}))
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "flexarm_ros", "suite", str(tmp_path / "mini.yaml"),
-         "--duration", "12", "--in-process", "--json", "--jobs", "2", "--bag-dir",
-         str(tmp_path)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-        start_new_session=True)
-    try:
+    def kill_a_worker(proc: subprocess.Popen[str]) -> None:
         deadline = time.monotonic() + 180
         while (victim := _worker_well_into_a_run(proc.pid)) is None:
             assert time.monotonic() < deadline, "no worker ever got well into a run"
             time.sleep(0.05)
         os.kill(victim, signal.SIGKILL)
-        out, err = proc.communicate(timeout=240)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
-    assert proc.returncode == 1, err[-2000:]
+
+    (tmp_path / "mini.yaml").write_text(json.dumps({"scenarios": SUITE}))
+    _, status, out, err = flexarm_while(
+        ["suite", str(tmp_path / "mini.yaml"), "--duration", "12", "--in-process", "--json",
+         "--jobs", "2", "--bag-dir", str(tmp_path)], kill_a_worker)
+    assert status == 1, err[-2000:]
     runs = json.loads(out)["runs"]
     assert sorted(r["scenario"] for r in runs) == sorted(SUITE)
     died = [r for r in runs if r["status"] != 0]

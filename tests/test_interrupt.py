@@ -5,15 +5,13 @@ no [FATAL], no traceback and no rcl error in any node's log or on the terminal, 
 from __future__ import annotations
 
 import os
-import re
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import pytest
-from conftest import REPO, dask_workers, gone
+from conftest import dask_workers, flexarm_while, gone
 
 from flexarm_ros.bag.reader import read_run
 from flexarm_ros.ros import contract as c
@@ -33,20 +31,13 @@ def _recording(bag_root: Path, timeout_s: float = 120.0) -> None:
 @pytest.mark.timeout(300)
 @pytest.mark.parametrize("layout", [[], ["--in-process"]], ids=["processes", "in-process"])
 def test_ctrl_c_of_a_running_graph_is_clean(tmp_path: Path, layout: list[str]) -> None:
-    proc = subprocess.Popen([sys.executable, "-m", "flexarm_ros", "run", "pd_appf",
-                             "--duration", "60", "--bag-dir", str(tmp_path), *layout],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            cwd=REPO, start_new_session=True)
-    try:
+    def ctrl_c(proc: subprocess.Popen[str]) -> None:
         _recording(tmp_path)
         os.killpg(proc.pid, signal.SIGINT)                # the terminal's Ctrl-C
-        _, err = proc.communicate(timeout=120)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
-    err = re.sub(r"[^\n]*\r", "", err)                    # the progress bar's redraws
-    assert proc.returncode == 1, err
+
+    _, status, _, err = flexarm_while(["run", "pd_appf", "--duration", "60", "--bag-dir",
+                                       str(tmp_path), *layout], ctrl_c, timeout_s=120)
+    assert status == 1, err
     assert "interrupted" in err and "Traceback" not in err and "[FATAL]" not in err, err
     assert "Failed to publish log message" not in err, err
     (bag,) = [p for p in tmp_path.iterdir() if p.is_dir()]
@@ -73,11 +64,7 @@ def test_ctrl_c_of_a_suite_with_runs_side_by_side_closes_every_bag(tmp_path: Pat
     The workers are gone after the exit."""
     from mcap.reader import make_reader
 
-    proc = subprocess.Popen([sys.executable, "-m", "flexarm_ros", "suite", "paper",
-                             "--in-process", "--jobs", "2", "--bag-dir", str(tmp_path)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            cwd=REPO, start_new_session=True)
-    try:
+    def ctrl_c(proc: subprocess.Popen[str]) -> list[int]:
         deadline = time.monotonic() + 180
         while time.monotonic() < deadline:    # two runs under way, one well into its bag
             bags = sorted(tmp_path.glob("*/*/*.mcap"), key=lambda p: p.stat().st_size)
@@ -89,13 +76,12 @@ def test_ctrl_c_of_a_suite_with_runs_side_by_side_closes_every_bag(tmp_path: Pat
         workers = dask_workers(proc.pid)
         assert len(workers) == 2, workers
         os.killpg(proc.pid, signal.SIGINT)                # the terminal's Ctrl-C
-        _, err = proc.communicate(timeout=120)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
-    err = re.sub(r"[^\n]*\r", "", err)
-    assert proc.returncode == 1, err
+        return workers
+
+    workers, status, _, err = flexarm_while(["suite", "paper", "--in-process", "--jobs", "2",
+                                             "--bag-dir", str(tmp_path)], ctrl_c,
+                                            timeout_s=120)
+    assert status == 1, err
     assert "interrupted" in err and "Traceback" not in err, err
     assert not gone(workers, 30.0), "a worker outlived the suite"
     spans = {}

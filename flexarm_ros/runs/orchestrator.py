@@ -159,10 +159,8 @@ def run(request: RunRequest, progress: Progress | None = None) -> RunResult:
     # the live view listens before the plan makes the bag: a taken port leaves no bag
     with lease, serving(request.live_port, lease.domain_id):
         p = plan(request)
-        layout = ("in-process" if request.in_process else
-                  "grouped" if request.grouped else "processes")
         result = RunResult(request.scenario.name, 0, "", str(p.bag_dir),
-                           str(Path(request.base_config).resolve()), layout,
+                           str(Path(request.base_config).resolve()), request.layout,
                            "realtime" if request.realtime else "lockstep", p.rate_hz)
         runner = run_in_process if request.in_process else run_processes
         started = time.monotonic()

@@ -58,6 +58,12 @@ class RunRequest:
     """A realtime run that missed more than this share of its deadlines [%] ends with
     status 1 (:func:`~flexarm_ros.runs.orchestrator.over_budget`); None: reported only."""
 
+    @property
+    def layout(self) -> str:
+        """The layout's name in the run's summary: in-process, grouped or processes."""
+        return ("in-process" if self.in_process else
+                "grouped" if self.grouped else "processes")
+
 
 @dataclass
 class RunResult:

@@ -45,8 +45,7 @@ def default_jobs(in_process: bool, grouped: bool, runs: int) -> int:
     both cores busy, and two runs' twelve wait for each other's round trips). In process
     the gain moves with the machine: four more rounds the same morning, medians 50.5 s
     and 49.6 s (two at a time never more than a second slower)."""
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (
-        os.cpu_count() or 1)
+    cores = len(os.sched_getaffinity(0))
     return max(1, min(runs, cores if in_process or grouped else 1))
 
 
@@ -92,10 +91,8 @@ def lost(request: RunRequest) -> RunResult:
     cfg, _, _ = orchestrator.check(request)
     bag = Path(request.bag_root) / (request.run_id or request.scenario.name)
     (bag / orchestrator.KEY_FILE).unlink(missing_ok=True)      # the run's key dies with it
-    layout = ("in-process" if request.in_process else
-              "grouped" if request.grouped else "processes")
     return RunResult(request.scenario.name, 1, "the worker process running it died", str(bag),
-                     str(Path(request.base_config).resolve()), layout, "lockstep",
+                     str(Path(request.base_config).resolve()), request.layout, "lockstep",
                      cfg.plant.rate_hz)
 
 
