@@ -3,7 +3,7 @@
 Each figure is measured here, now; comparisons are ratios of runs made side by
 side in this one process. Pass section names to run only some of them:
 ``python benchmarks/run.py commands threads core calls graph floor realtime rtfloor scaling
-recorder profile sweep replay testcpu suite``.
+recorder profile sweep replay testcpu suite cpulatency``.
 """
 
 from __future__ import annotations
@@ -28,6 +28,7 @@ one_math_thread()
 
 import commands  # noqa: E402
 import core_loop  # noqa: E402
+import cpu_latency  # noqa: E402
 import floor  # noqa: E402
 import graph  # noqa: E402
 import kernel_calls  # noqa: E402
@@ -42,7 +43,8 @@ import suite_cpu  # noqa: E402
 import sweep  # noqa: E402
 
 SECTIONS = ("commands", "threads", "core", "calls", "graph", "floor", "realtime", "rtfloor",
-            "scaling", "recorder", "profile", "sweep", "replay", "testcpu", "suite")
+            "scaling", "recorder", "profile", "sweep", "replay", "testcpu", "suite",
+            "cpulatency")
 
 
 def cpu() -> str:
@@ -136,6 +138,7 @@ def main(argv: list[str]) -> int:
         "replay": lambda: replay.fast_replay(),
         "testcpu": lambda: suite_cpu.measure(),
         "suite": lambda: commands.suite_jobs(),
+        "cpulatency": lambda: cpu_latency.cpu_latency(),
     }
     for name in chosen:
         t0 = time.perf_counter()

@@ -11,6 +11,7 @@ from flexarm_ros.commands.paths import output_dir
 from flexarm_ros.model.paths import default_bag_root, default_config
 from flexarm_ros.model.schema import UsageError
 from flexarm_ros.ros.authority import NODE_NAME
+from flexarm_ros.ros.cpu_latency import MAX_US
 from flexarm_ros.runs import orchestrator
 from flexarm_ros.runs.graph import realtime_scheduling
 from flexarm_ros.runs.orchestrator import RunRequest, RunResult
@@ -39,6 +40,11 @@ def add_common(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--plant", choices=sorted(PLANTS), default="paper",
                         help="paper: rigid + 2 flexible modes; full: the whole FE model")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
+    parser.add_argument("--cpu-latency", default="0", metavar="US",
+                        help="while a run goes, keep every CPU able to wake within US "
+                             "microseconds (/dev/cpu_dma_latency; 0, the default: idle CPUs "
+                             "poll instead of sleeping; off: ask nothing); where the kernel "
+                             "refuses, the run says so and goes on")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -103,7 +109,22 @@ def request_from(args: argparse.Namespace, scenario_name: str, bag_root: Path,
         command_key=getattr(args, "command_key", None),
         also_allowed=tuple(getattr(args, "allow_commander", ())),
         estop_at_s=getattr(args, "estop_at", None), live_port=getattr(args, "live", None),
-        scheduling=scheduling_from(args), max_missed_percent=limit)
+        scheduling=scheduling_from(args), max_missed_percent=limit,
+        cpu_latency_us=cpu_latency_from(args.cpu_latency))
+
+
+def cpu_latency_from(text: str) -> int | None:
+    """``RunRequest.cpu_latency_us`` from --cpu-latency: microseconds, or None for off."""
+    if text.strip().lower() == "off":
+        return None
+    try:
+        us = int(text)
+    except ValueError:
+        us = -1
+    if not 0 <= us <= MAX_US:
+        raise UsageError(f"--cpu-latency {text!r}; allowed: 0 to {MAX_US} (microseconds), "
+                         "or off")
+    return us
 
 
 def scheduling_from(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
@@ -141,6 +162,8 @@ def describe(r: RunResult) -> str:
             lines.append("  round trip p50 / p99 / p99.9 / max: " + " / ".join(
                 f"{trip[q]:.0f}" for q in ("p50", "p99", "p99.9", "max")) + " us; ticks "
                 f"late p99 / max: {late['p99']:.0f} / {late['max']:.0f} us")
+    if r.cpu_latency != "not asked":
+        lines.append(f"  CPU wake-up latency: {r.cpu_latency}")
     if r.rejected:
         lines.append(f"  rejected commands: {r.rejected}")
     lines.append(f"  bag: {r.bag}")

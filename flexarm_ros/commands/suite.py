@@ -10,7 +10,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from flexarm_ros.commands.paths import output_dir
-from flexarm_ros.commands.run import PLANTS, add_common
+from flexarm_ros.commands.run import PLANTS, add_common, cpu_latency_from
 from flexarm_ros.model.paths import default_bag_root, default_config
 from flexarm_ros.model.schema import UsageError
 from flexarm_ros.runs.orchestrator import RunRequest, check
@@ -69,7 +69,8 @@ def run_suite(args: argparse.Namespace) -> tuple[int, Path]:
     requests = [RunRequest(scenario=sc, base_config=base_config, bag_root=folder,
                            duration_s=args.duration, in_process=args.in_process,
                            grouped=args.grouped, overrides=PLANTS[args.plant],
-                           run_id=sc.name)
+                           run_id=sc.name,
+                           cpu_latency_us=cpu_latency_from(getattr(args, "cpu_latency", "0")))
                 for sc in suite.scenarios]
     for request in requests:            # every run refused before the first one starts
         check(request)

@@ -1,5 +1,5 @@
-"""A realtime process's scheduling: ``SCHED_FIFO``, ``mlockall`` and CPU affinity,
-where the machine allows them.
+"""A realtime process's scheduling: ``SCHED_FIFO``, ``mlockall``, CPU affinity and a
+CPU wake-up latency (:mod:`flexarm_ros.ros.cpu_latency`), where the machine allows them.
 
 :func:`apply_scheduling` puts every thread of the process (the middleware's receive
 threads included; threads made later inherit it) under ``SCHED_FIFO`` and on the
@@ -36,6 +36,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from flexarm_ros.model.schema import ConfigError, spec_default
+from flexarm_ros.ros.cpu_latency import MAX_US, CpuLatency
 from flexarm_ros.ros.params import declare
 from flexarm_ros.ros.threads import SETTLE_S, each_thread, senders_round_robin
 
@@ -53,6 +54,10 @@ class SchedulingParams:
                              "0-1 ('': any)")
     lock_memory: bool = spec_default(False, "1", "mlockall: keep every page of this "
                                      "process in RAM (no page fault on a deadline)")
+    cpu_latency_us: int = spec_default(
+        -1, "us", "hold every CPU able to wake within this many microseconds while the "
+        "process lives (/dev/cpu_dma_latency; 0: idle CPUs poll); -1: ask nothing",
+        low=-1, high=MAX_US)
 
     def validate(self, where: str) -> None:
         """Refuse CPUs this process may not use."""
@@ -102,6 +107,10 @@ def apply_scheduling(p: SchedulingParams) -> list[str]:
         else:
             said.append(f"mlockall refused ({os.strerror(ctypes.get_errno())}): memory "
                         "may page")
+    if p.cpu_latency_us >= 0:
+        held = CpuLatency(p.cpu_latency_us).__enter__()
+        _HELD.append(held)              # for the process's life: its exit lets go
+        said.append(f"CPU wake-up latency {held.said}")
     if p.rt_priority:
         try:
             each_thread(lambda tid: os.sched_setscheduler(tid, os.SCHED_FIFO,
@@ -115,6 +124,10 @@ def apply_scheduling(p: SchedulingParams) -> list[str]:
         said.append(f"SCHED_FIFO priority {os.sched_getparam(0).sched_priority}, inherited"
                     + _senders_said(senders_round_robin(SETTLE_S)))
     return said
+
+
+_HELD: list[CpuLatency] = []
+"""The CPU latency requests this process holds (``cpu_latency_us``)."""
 
 
 def _senders_said(senders: list[str]) -> str:

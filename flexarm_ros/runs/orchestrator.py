@@ -34,6 +34,7 @@ from flexarm_ros.model.plant_model import build_plant_model
 from flexarm_ros.model.schema import ConfigError, build
 from flexarm_ros.ros import contract as c
 from flexarm_ros.ros.authority import check_commanders, load_key, new_key_file
+from flexarm_ros.ros.cpu_latency import MAX_US, CpuLatency
 from flexarm_ros.ros.realtime import SchedulingParams
 from flexarm_ros.runs.domains import allocate_domain
 from flexarm_ros.runs.external import ExternalReport
@@ -99,6 +100,9 @@ def check(request: RunRequest) -> tuple[Config, float, dict[str, Any]]:
     if request.realtime and rate is None:
         rate = REALTIME_DEFAULT_HZ
     _check_scheduling(request)
+    if request.cpu_latency_us is not None and not 0 <= request.cpu_latency_us <= MAX_US:
+        raise ConfigError(f"--cpu-latency {request.cpu_latency_us}; allowed: 0 to {MAX_US} "
+                          "us, or off")
     if rate is not None:
         extra = {**extra, "plant": {**extra.get("plant", {}), "rate_hz": float(rate)}}
     cfg = sc.config(request.base_config, extra)
@@ -165,7 +169,9 @@ def run(request: RunRequest, progress: Progress | None = None) -> RunResult:
         runner = run_in_process if request.in_process else run_processes
         started = time.monotonic()
         try:
-            summary, wall, report = runner(p, request, lease.domain_id, progress)
+            with CpuLatency(request.cpu_latency_us) as wake:    # while the nodes run
+                result.cpu_latency = wake.said
+                summary, wall, report = runner(p, request, lease.domain_id, progress)
         except RunError as exc:
             result.status, result.reason = 1, str(exc)
             result.failure_detected_unix = exc.detected_unix

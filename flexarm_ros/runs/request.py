@@ -57,6 +57,9 @@ class RunRequest:
     max_missed_percent: float | None = None
     """A realtime run that missed more than this share of its deadlines [%] ends with
     status 1 (:func:`~flexarm_ros.runs.orchestrator.over_budget`); None: reported only."""
+    cpu_latency_us: int | None = 0
+    """The CPU wake-up latency the run asks the kernel for while it goes [us]
+    (:mod:`flexarm_ros.ros.cpu_latency`; 0: idle CPUs poll); None: nothing asked."""
 
     @property
     def layout(self) -> str:
@@ -111,6 +114,9 @@ class RunResult:
     """When the e-stop held the inputs at zero [s of plant time], or None."""
     limit_hits: int = 0
     """Samples whose torque the hub's travel limits changed."""
+    cpu_latency: str = "not asked"
+    """The CPU wake-up latency held while the run went ("0 us, held"), or why none was
+    (:class:`~flexarm_ros.ros.cpu_latency.CpuLatency`)."""
 
     def as_dict(self) -> dict[str, Any]:
         """Plain data for JSON."""
