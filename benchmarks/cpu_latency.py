@@ -1,6 +1,8 @@
-"""What the run's CPU wake-up latency request is worth (``--cpu-latency``, default 0 us,
-against ``--cpu-latency off``): whole lockstep commands per layout, and the deadlines of
-a realtime run at 1 kHz. The two settings take turns, one run of each per round."""
+"""What the run's CPU wake-up latency request is worth (``--cpu-latency 0`` against
+``--cpu-latency off``): whole lockstep commands per layout, and the deadlines of a
+realtime run at 1 kHz. The two settings take turns, one run of each per round. What
+they show is why the default (``auto``) holds 0 us with node processes and nothing in
+one process (:attr:`flexarm_ros.runs.request.RunRequest.cpu_latency_asked`)."""
 
 from __future__ import annotations
 
@@ -12,7 +14,7 @@ from commands import _timed
 LOCKSTEP = (("in process", ["--in-process"]), ("grouped (2 processes)", ["--grouped"]),
             ("six processes", []))
 """Layout name and options, for ``flexarm run pd_appf --duration 30``."""
-SETTINGS = (("held at 0 us (default)", []), ("off", ["--cpu-latency", "off"]))
+SETTINGS = (("held at 0 us", ["--cpu-latency", "0"]), ("off", ["--cpu-latency", "off"]))
 REALTIME = ["--realtime", "--rate", "1000", "--grouped", "--rt-priority", "80",
             "--lock-memory"]
 """The realtime case: grouped at 1 kHz under SCHED_FIFO 80 and mlockall, as the

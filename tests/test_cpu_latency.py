@@ -114,15 +114,17 @@ def test_a_node_parameter_holds_it_for_the_process_or_says_why_not() -> None:
 
 
 def _watch_holders(proc: subprocess.Popen[str]) -> tuple[int, list[int], list[int]]:
-    """Once the run's plant process lives, every 50 ms until the run ends: the command's
-    pid, every process of the run, and those holding ``DEVICE``."""
+    """Once the run's nodes run (its plant process, or in process its bag writer's), every
+    50 ms until the run ends: the command's pid, every process of the run, and those
+    holding ``DEVICE``."""
     seen: set[int] = set()
     holding: set[int] = set()
     deadline = time.monotonic() + 120
     while proc.poll() is None and time.monotonic() < deadline:
         table = proc_table()
         tree = _tree(proc.pid)
-        if any("plant_node" in " ".join(table.get(p, (0, 0, []))[2]) for p in tree):
+        argv = " ".join(" ".join(table.get(p, (0, 0, []))[2]) for p in tree)
+        if "plant_node" in argv or "flexarm_ros.bag.writer_process" in argv:
             seen.update(tree)
             holding.update(_holders(tree))
         time.sleep(0.05)
@@ -130,15 +132,19 @@ def _watch_holders(proc: subprocess.Popen[str]) -> tuple[int, list[int], list[in
 
 
 @ROOT
-@pytest.mark.parametrize("asked, said", [([], "0 us, held"),
-                                         (["--cpu-latency", "off"], "not asked")])
+@pytest.mark.parametrize("layout, asked, said", [
+    ("--grouped", [], "0 us, held"),
+    ("--grouped", ["--cpu-latency", "off"], "not asked"),
+    ("--grouped", ["--cpu-latency", "250"], "250 us, held"),
+    ("--in-process", [], "not asked"),
+    ("--in-process", ["--cpu-latency", "0"], "0 us, held")])
 def test_a_run_holds_it_in_the_command_only_while_its_nodes_run(
-        tmp_path: Path, asked: list[str], said: str) -> None:
+        tmp_path: Path, layout: str, asked: list[str], said: str) -> None:
     (command, seen, holding), status, out, err = flexarm_while(
-        ["run", "pd", "--duration", "6", "--grouped", "--json", "--bag-dir", str(tmp_path),
+        ["run", "pd", "--duration", "6", layout, "--json", "--bag-dir", str(tmp_path),
          *asked], _watch_holders)
     assert status == 0, err
     assert json.loads(out)["cpu_latency"] == said
-    assert len(seen) >= 3, seen             # the command, the plant, the container
-    assert holding == ([] if asked else [command]), (seen, holding)
+    assert len(seen) >= 2, seen             # the command and its nodes' processes
+    assert holding == ([command] if said.endswith("held") else []), (seen, holding)
     assert _holders([command]) == []        # let go at the end (the command has exited)

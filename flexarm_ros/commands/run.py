@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Literal
 
 from flexarm_ros.commands.paths import output_dir
 from flexarm_ros.model.paths import default_bag_root, default_config
@@ -40,11 +40,12 @@ def add_common(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--plant", choices=sorted(PLANTS), default="paper",
                         help="paper: rigid + 2 flexible modes; full: the whole FE model")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
-    parser.add_argument("--cpu-latency", default="0", metavar="US",
-                        help="while a run goes, keep every CPU able to wake within US "
-                             "microseconds (/dev/cpu_dma_latency; 0, the default: idle CPUs "
-                             "poll instead of sleeping; off: ask nothing); where the kernel "
-                             "refuses, the run says so and goes on")
+    parser.add_argument("--cpu-latency", default="auto", metavar="US",
+                        help="while a run's nodes run, keep every CPU able to wake within "
+                             "US microseconds (/dev/cpu_dma_latency; 0: idle CPUs poll "
+                             "instead of sleeping; off: ask nothing; auto, the default: 0 "
+                             "with node processes, off with --in-process); where the "
+                             "kernel refuses, the run says so and goes on")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -113,17 +114,21 @@ def request_from(args: argparse.Namespace, scenario_name: str, bag_root: Path,
         cpu_latency_us=cpu_latency_from(args.cpu_latency))
 
 
-def cpu_latency_from(text: str) -> int | None:
-    """``RunRequest.cpu_latency_us`` from --cpu-latency: microseconds, or None for off."""
-    if text.strip().lower() == "off":
+def cpu_latency_from(text: str) -> int | Literal["auto"] | None:
+    """``RunRequest.cpu_latency_us`` from --cpu-latency: microseconds, "auto", or None for
+    off."""
+    word = text.strip().lower()
+    if word == "off":
         return None
+    if word == "auto":
+        return "auto"
     try:
         us = int(text)
     except ValueError:
         us = -1
     if not 0 <= us <= MAX_US:
         raise UsageError(f"--cpu-latency {text!r}; allowed: 0 to {MAX_US} (microseconds), "
-                         "or off")
+                         "off or auto")
     return us
 
 

@@ -70,7 +70,7 @@ def run_suite(args: argparse.Namespace) -> tuple[int, Path]:
                            duration_s=args.duration, in_process=args.in_process,
                            grouped=args.grouped, overrides=PLANTS[args.plant],
                            run_id=sc.name,
-                           cpu_latency_us=cpu_latency_from(getattr(args, "cpu_latency", "0")))
+                           cpu_latency_us=cpu_latency_from(getattr(args, "cpu_latency", "auto")))
                 for sc in suite.scenarios]
     for request in requests:            # every run refused before the first one starts
         check(request)

@@ -11,11 +11,11 @@ Why a run asks for it: in a lockstep graph across processes each sample crosses 
 the plant's process to the controllers' and back, and each crossing wakes a thread on
 a CPU that had gone idle in between. In a virtual machine (this one: Firecracker, the
 ``haltpoll`` idle driver with ``guest_halt_poll_ns=0``) a halted virtual CPU is woken by
-the host, which took most of a sample's time: 30 s of ``pd_appf --grouped``, 3 rounds
-taking turns, 20.5-21.3 s without the request against 14.5-15.3 s with it; at 1 kHz in
-realtime (grouped, SCHED_FIFO 80) the round trip's p50 fell from 609-676 us to 426-605
-us and its p99 from 1.9-10.8 ms to 0.9-1.6 ms (``benchmarks/results.md``, "CPU wake-up
-latency").
+the host, which took much of a sample's time: 30 s of ``pd_appf --grouped``, median of 3
+taking turns, 13.2 s held against 17.4 s; realtime at 1 kHz (grouped, SCHED_FIFO 80)
+0.14 % of the deadlines missed against 0.55 %. In one process it made the run slower
+(0.90x), so :attr:`~flexarm_ros.runs.request.RunRequest.cpu_latency_asked` holds it with
+node processes only (``benchmarks/results.md``, "CPU wake-up latency").
 
 The cost: while it is held an idle CPU spins instead of resting, on every CPU of the
 machine (the request is system-wide), so it draws power; it is taken back the moment

@@ -100,9 +100,9 @@ def check(request: RunRequest) -> tuple[Config, float, dict[str, Any]]:
     if request.realtime and rate is None:
         rate = REALTIME_DEFAULT_HZ
     _check_scheduling(request)
-    if request.cpu_latency_us is not None and not 0 <= request.cpu_latency_us <= MAX_US:
-        raise ConfigError(f"--cpu-latency {request.cpu_latency_us}; allowed: 0 to {MAX_US} "
-                          "us, or off")
+    asked = request.cpu_latency_us
+    if asked not in (None, "auto") and not (isinstance(asked, int) and 0 <= asked <= MAX_US):
+        raise ConfigError(f"--cpu-latency {asked!r}; allowed: 0 to {MAX_US} us, off or auto")
     if rate is not None:
         extra = {**extra, "plant": {**extra.get("plant", {}), "rate_hz": float(rate)}}
     cfg = sc.config(request.base_config, extra)
@@ -169,7 +169,7 @@ def run(request: RunRequest, progress: Progress | None = None) -> RunResult:
         runner = run_in_process if request.in_process else run_processes
         started = time.monotonic()
         try:
-            with CpuLatency(request.cpu_latency_us) as wake:    # while the nodes run
+            with CpuLatency(request.cpu_latency_asked) as wake:    # while the nodes run
                 result.cpu_latency = wake.said
                 summary, wall, report = runner(p, request, lease.domain_id, progress)
         except RunError as exc:

@@ -6,7 +6,7 @@ import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from flexarm_ros.runs.scenarios import Scenario
 
@@ -57,9 +57,22 @@ class RunRequest:
     max_missed_percent: float | None = None
     """A realtime run that missed more than this share of its deadlines [%] ends with
     status 1 (:func:`~flexarm_ros.runs.orchestrator.over_budget`); None: reported only."""
-    cpu_latency_us: int | None = 0
-    """The CPU wake-up latency the run asks the kernel for while it goes [us]
-    (:mod:`flexarm_ros.ros.cpu_latency`; 0: idle CPUs poll); None: nothing asked."""
+    cpu_latency_us: int | Literal["auto"] | None = "auto"
+    """The CPU wake-up latency the run asks the kernel for while its nodes run [us]
+    (:mod:`flexarm_ros.ros.cpu_latency`; 0: idle CPUs poll); None: nothing asked; auto:
+    0 with node processes, nothing in one process (:attr:`cpu_latency_asked`)."""
+
+    @property
+    def cpu_latency_asked(self) -> int | None:
+        """The latency asked for [us], or None: ``auto`` is 0 with node processes (their
+        samples cross between processes, each crossing a wake-up: a 30 s grouped
+        ``pd_appf`` ran 1.32x faster held, six processes 1.04x, realtime grouped at 1 kHz
+        missed 0.14 % of its deadlines against 0.55 %) and nothing in one process (0.90x
+        held, lockstep; no difference in realtime), ``benchmarks/results.md``, "CPU
+        wake-up latency"."""
+        if self.cpu_latency_us == "auto":
+            return None if self.in_process else 0
+        return self.cpu_latency_us
 
     @property
     def layout(self) -> str:
