@@ -60,7 +60,12 @@ class CpuLatency:
         return self._fd is not None
 
     def __enter__(self) -> CpuLatency:
-        if self.us is None:
+        return self.hold()
+
+    def hold(self) -> CpuLatency:
+        """Ask for the latency (nothing if ``us`` is None or it is held already); what
+        holds is in :attr:`said`."""
+        if self.us is None or self._fd is not None:
             return self
         try:
             fd = os.open(self.device, os.O_WRONLY | os.O_CLOEXEC)

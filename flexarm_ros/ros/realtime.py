@@ -108,7 +108,7 @@ def apply_scheduling(p: SchedulingParams) -> list[str]:
             said.append(f"mlockall refused ({os.strerror(ctypes.get_errno())}): memory "
                         "may page")
     if p.cpu_latency_us >= 0:
-        held = CpuLatency(p.cpu_latency_us).__enter__()
+        held = CpuLatency(p.cpu_latency_us).hold()
         _HELD.append(held)              # for the process's life: its exit lets go
         said.append(f"CPU wake-up latency {held.said}")
     if p.rt_priority:
