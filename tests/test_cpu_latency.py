@@ -14,7 +14,11 @@ from pathlib import Path
 import pytest
 from conftest import REPO, flexarm_while, proc_table
 
+from flexarm_ros.model.paths import default_config
+from flexarm_ros.model.schema import ConfigError
 from flexarm_ros.ros.cpu_latency import DEVICE, MAX_US, CpuLatency, current_us
+from flexarm_ros.runs.orchestrator import RunRequest, check
+from flexarm_ros.runs.scenarios import load_scenario
 
 ROOT = pytest.mark.skipif(not os.access(DEVICE, os.W_OK),
                           reason=f"needs write access to {DEVICE} (root: CI and this machine)")
@@ -88,6 +92,16 @@ def test_a_device_that_cannot_be_opened_is_said_not_held(tmp_path: Path) -> None
         assert not held.held and held.said == "not asked"
     with pytest.raises(ValueError, match=f"allowed: 0 to {MAX_US} us"):
         CpuLatency(-1)
+
+
+@pytest.mark.parametrize("asked", [-5, MAX_US + 1, "fast", 2.5])
+def test_a_request_with_a_latency_out_of_range_is_refused_in_one_line(asked: object) -> None:
+    request = RunRequest(load_scenario("pd"), default_config(), Path("/nonexistent"),
+                         cpu_latency_us=asked)  # type: ignore[arg-type]
+    with pytest.raises(ConfigError) as err:
+        check(request)
+    assert str(err.value) == (f"--cpu-latency {asked!r}; allowed: 0 to {MAX_US} us, off "
+                              "or auto")
 
 
 _SCHEDULED = """
