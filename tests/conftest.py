@@ -169,18 +169,23 @@ def flexarm_while(args: list[str], act: Callable[[subprocess.Popen[str]], T],
     return acted, proc.returncode, out, re.sub(r"[^\n]*\r", "", err)
 
 
-def dask_workers(parent: int) -> list[int]:
-    """The pids of the Dask worker processes below ``parent`` (a suite with ``--jobs``)."""
-    table = proc_table()
+def descendants(parent: int, table: dict[int, tuple[int, int, list[str]]] | None = None
+                ) -> list[int]:
+    """The pids of every process below ``parent``, from ``table`` (default: read now)."""
+    table = proc_table() if table is None else table
     found, todo = [], [parent]
     while todo:
         below = todo.pop()
-        for pid, (ppid, _, argv) in table.items():
-            if ppid == below:
-                todo.append(pid)
-                if argv[:2] == ["dask", "worker"]:
-                    found.append(pid)
+        kids = [pid for pid, (ppid, _, _) in table.items() if ppid == below]
+        found += kids
+        todo += kids
     return found
+
+
+def dask_workers(parent: int) -> list[int]:
+    """The pids of the Dask worker processes below ``parent`` (a suite with ``--jobs``)."""
+    table = proc_table()
+    return [pid for pid in descendants(parent, table) if table[pid][2][:2] == ["dask", "worker"]]
 
 
 def _left_behind(mark: str) -> list[tuple[int, str]]:

@@ -12,7 +12,7 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import REPO, flexarm_while, proc_table
+from conftest import REPO, descendants, flexarm_while, proc_table
 
 from flexarm_ros.model.paths import default_config
 from flexarm_ros.model.schema import ConfigError
@@ -41,18 +41,6 @@ def _holders(pids: list[int]) -> list[int]:
         if DEVICE in links:
             out.append(pid)
     return out
-
-
-def _tree(pid: int) -> list[int]:
-    """``pid`` and every process below it."""
-    table = proc_table()
-    found, todo = [pid], [pid]
-    while todo:
-        below = todo.pop()
-        kids = [p for p, (ppid, _, _) in table.items() if ppid == below]
-        found += kids
-        todo += kids
-    return found
 
 
 @ROOT
@@ -136,7 +124,7 @@ def _watch_holders(proc: subprocess.Popen[str]) -> tuple[int, list[int], list[in
     deadline = time.monotonic() + 120
     while proc.poll() is None and time.monotonic() < deadline:
         table = proc_table()
-        tree = _tree(proc.pid)
+        tree = [proc.pid, *descendants(proc.pid, table)]
         argv = " ".join(" ".join(table.get(p, (0, 0, []))[2]) for p in tree)
         if "plant_node" in argv or "flexarm_ros.bag.writer_process" in argv:
             seen.update(tree)

@@ -66,11 +66,11 @@ def run_suite(args: argparse.Namespace) -> tuple[int, Path]:
     check_jobs(jobs)
     folder = suite_dir(output_dir(args.bag_dir or default_bag_root(), "--bag-dir"),
                        Path(args.suite).stem, args.plant)
+    latency = cpu_latency_from(getattr(args, "cpu_latency", "auto"))
     requests = [RunRequest(scenario=sc, base_config=base_config, bag_root=folder,
                            duration_s=args.duration, in_process=args.in_process,
                            grouped=args.grouped, overrides=PLANTS[args.plant],
-                           run_id=sc.name,
-                           cpu_latency_us=cpu_latency_from(getattr(args, "cpu_latency", "auto")))
+                           run_id=sc.name, cpu_latency_us=latency)
                 for sc in suite.scenarios]
     for request in requests:            # every run refused before the first one starts
         check(request)
