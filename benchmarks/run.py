@@ -3,7 +3,7 @@
 Each figure is measured here, now; comparisons are ratios of runs made side by
 side in this one process. Pass section names to run only some of them:
 ``python benchmarks/run.py commands threads core calls graph floor realtime rtfloor scaling
-recorder profile sweep replay testcpu suite cpulatency``.
+recorder profile sweep replay testcpu suite cpulatency trace``.
 """
 
 from __future__ import annotations
@@ -37,6 +37,7 @@ import numpy  # noqa: E402
 import recorder  # noqa: E402
 import replay  # noqa: E402
 import rt_floor  # noqa: E402
+import sample_trace  # noqa: E402
 import scaling  # noqa: E402
 import scipy  # noqa: E402
 import suite_cpu  # noqa: E402
@@ -44,7 +45,7 @@ import sweep  # noqa: E402
 
 SECTIONS = ("commands", "threads", "core", "calls", "graph", "floor", "realtime", "rtfloor",
             "scaling", "recorder", "profile", "sweep", "replay", "testcpu", "suite",
-            "cpulatency")
+            "cpulatency", "trace")
 
 
 def cpu() -> str:
@@ -139,6 +140,7 @@ def main(argv: list[str]) -> int:
         "testcpu": lambda: suite_cpu.measure(),
         "suite": lambda: commands.suite_jobs(),
         "cpulatency": lambda: cpu_latency.cpu_latency(),
+        "trace": lambda: sample_trace.sample_trace(),
     }
     for name in chosen:
         t0 = time.perf_counter()
