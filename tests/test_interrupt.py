@@ -68,11 +68,11 @@ def test_ctrl_c_of_a_suite_with_runs_side_by_side_closes_every_bag(tmp_path: Pat
         deadline = time.monotonic() + 180
         while time.monotonic() < deadline:    # two runs under way, one well into its bag
             bags = sorted(tmp_path.glob("*/*/*.mcap"), key=lambda p: p.stat().st_size)
-            if len(bags) >= 2 and bags[-1].stat().st_size > 300_000:
+            if len(bags) >= 3 and bags[-1].stat().st_size > 300_000:  # one run ended
                 break
             time.sleep(0.1)
         else:
-            raise AssertionError("the suite never recorded two runs")
+            raise AssertionError("the suite never began a third run")
         workers = dask_workers(proc.pid)
         assert len(workers) == 2, workers
         os.killpg(proc.pid, signal.SIGINT)                # the terminal's Ctrl-C
@@ -92,5 +92,44 @@ def test_ctrl_c_of_a_suite_with_runs_side_by_side_closes_every_bag(tmp_path: Pat
         assert not (bag.parent / "command.key").exists(), f"{bag.parent}: its key outlived it"
         stats = summary.statistics
         spans[bag.parent.name] = (stats.message_end_time - stats.message_start_time) / 1e9
-    assert len(spans) >= 2, spans
+    assert len(spans) >= 3, spans
     assert min(spans.values()) < 29.0, spans        # a run cut short, and its bag closed
+    _check_index(tmp_path, least=1)
+
+
+@pytest.mark.timeout(300)
+def test_ctrl_c_of_a_suite_run_by_run_keeps_its_index(tmp_path: Path) -> None:
+    """``flexarm suite paper --jobs 1``: Ctrl-C in the second run; the suite's index is
+    written all the same, with the first run in it and the rest named not finished."""
+    def ctrl_c(proc: subprocess.Popen[str]) -> None:
+        deadline = time.monotonic() + 180
+        while len(list(tmp_path.glob("*/*/*.mcap"))) < 2:
+            assert time.monotonic() < deadline, "the suite never began its second run"
+            time.sleep(0.1)
+        os.killpg(proc.pid, signal.SIGINT)
+
+    _, status, _, err = flexarm_while(["suite", "paper", "--in-process", "--jobs", "1",
+                                       "--duration", "4", "--bag-dir", str(tmp_path)],
+                                      ctrl_c, timeout_s=120)
+    assert status == 1 and "interrupted" in err and "Traceback" not in err, err
+    _check_index(tmp_path, least=1)
+
+
+def _check_index(root: Path, least: int) -> None:
+    """The interrupted suite's ``suite.json``: ``interrupted``, the runs that ended (at
+    least ``least``, each with its bag), and every other scenario of the suite named in
+    ``not_finished``, none twice."""
+    import json
+
+    from flexarm_ros.runs.scenarios import load_suite
+
+    indexes = list(root.glob("*/suite.json"))
+    assert len(indexes) == 1, f"the interrupted suite left {len(indexes)} suite.json"
+    summary = json.loads(indexes[0].read_text())
+    assert summary["interrupted"] is True, summary
+    ended = [r["scenario"] for r in summary["runs"]]
+    assert len(ended) >= least, summary
+    assert all(r["status"] == 0 and Path(r["bag"]).is_dir() for r in summary["runs"]), summary
+    names = [s.name for s in load_suite("paper").scenarios]
+    assert sorted(ended + summary["not_finished"]) == sorted(names), summary
+    assert summary["not_finished"], summary           # the run under way did not end

@@ -6,6 +6,7 @@ import argparse
 import json
 import time
 from pathlib import Path
+from typing import Any
 
 from tqdm import tqdm
 
@@ -13,7 +14,7 @@ from flexarm_ros.commands.paths import output_dir
 from flexarm_ros.commands.run import PLANTS, add_common, cpu_latency_from
 from flexarm_ros.model.paths import default_bag_root, default_config
 from flexarm_ros.model.schema import UsageError
-from flexarm_ros.runs.orchestrator import RunRequest, check
+from flexarm_ros.runs.orchestrator import RunRequest, RunResult, check
 from flexarm_ros.runs.scenarios import MAX_DURATION_S, load_suite
 from flexarm_ros.runs.suite_jobs import Finished, default_jobs, run_all
 
@@ -77,23 +78,36 @@ def run_suite(args: argparse.Namespace) -> tuple[int, Path]:
     jobs = jobs or default_jobs(args.in_process, args.grouped, len(requests))
     bar = tqdm(total=len(requests), unit="run", disable=args.json)
     running: list[str] = []         # the bar names the runs under way
+    ended: dict[int, RunResult] = {}
 
     def begun(i: int) -> None:
         running.append(requests[i].scenario.name)
         bar.set_description(", ".join(running))
 
     def finished(f: Finished) -> None:
+        ended[f.index] = f.result
         running.remove(f.result.scenario)
         bar.set_description(", ".join(running), refresh=False)
         bar.update(1)
 
+    def summary_of(results: list[RunResult], interrupted: bool) -> dict[str, Any]:
+        out = {"suite": args.suite, "plant": args.plant, "config": str(base_config),
+               "folder": str(folder), "runs": [r.as_dict() for r in results]}
+        if interrupted:
+            out |= {"interrupted": True, "not_finished": [
+                r.scenario.name for i, r in enumerate(requests) if i not in ended]}
+        return out
+
     try:
         results = run_all(requests, jobs, finished, begun)
+    except KeyboardInterrupt:           # what ended is kept: its bags, and this index
+        folder.mkdir(parents=True, exist_ok=True)
+        (folder / "suite.json").write_text(json.dumps(
+            summary_of([ended[i] for i in sorted(ended)], interrupted=True), indent=2))
+        raise
     finally:
         bar.close()
-    summary = {"suite": args.suite, "plant": args.plant, "config": str(base_config),
-               "folder": str(folder),
-               "runs": [r.as_dict() for r in results]}
+    summary = summary_of(results, interrupted=False)
     (folder / "suite.json").write_text(json.dumps(summary, indent=2))
     if args.json:
         print(json.dumps(summary))
