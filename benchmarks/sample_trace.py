@@ -102,8 +102,7 @@ def _path(plant: list[Record], controllers: list[Record]) -> dict[str, list[floa
         mine = events[bisect.bisect_left(starts, a):bisect.bisect_left(starts, b)]
         out = {t: next((e[1] for e in mine if e[2] == "P" and e[3] == t), None)
                for t in (TORQUE, ACTUATOR)}
-        heard = {t: next((s for s in got[t][bisect.bisect_left(got[t], a):] if s < b), None)
-                 for t in (TORQUE, ACTUATOR)}
+        heard = {t: _first_within(got[t], a, b) for t in (TORQUE, ACTUATOR)}
         if not mine or None in out.values() or None in heard.values():
             continue
         steps["plant's three publishes done"].append(clock_end[k] - a)
@@ -118,24 +117,31 @@ def _path(plant: list[Record], controllers: list[Record]) -> dict[str, list[floa
     return {k: [x / 1e3 for x in v] for k, v in steps.items()}
 
 
+def _first_within(times: list[int], a: int, b: int) -> int | None:
+    """The first of the sorted ``times`` in [a, b), or None."""
+    i = bisect.bisect_left(times, a)
+    return times[i] if i < len(times) and times[i] < b else None
+
+
 def _pct(values: list[float], q: float) -> float:
     ordered = sorted(values)
     return ordered[min(len(ordered) - 1, int(q * len(ordered)))]
 
 
+LOOP = ("import time\nt = time.perf_counter()\ns = 0\nfor i in range(10**7):\n"
+        "    s += i * i\nprint(time.perf_counter() - t)")
+"""A fixed pure-Python loop that prints its own wall time [s]."""
+
+
 def _spin() -> float:
-    """Wall time [s] of a fixed pure-Python loop in a fresh process."""
-    code = ("import time\nt = time.perf_counter()\ns = 0\nfor i in range(10**7):\n"
-            "    s += i * i\nprint(time.perf_counter() - t)")
-    return float(subprocess.run([sys.executable, "-c", code], capture_output=True,
+    """Wall time [s] of :data:`LOOP` in a fresh process."""
+    return float(subprocess.run([sys.executable, "-c", LOOP], capture_output=True,
                                 text=True, check=True).stdout)
 
 
 def _pair() -> float:
-    """Wall time [s] of the later of two copies of :func:`_spin`'s loop started at once."""
-    code = ("import time\nt = time.perf_counter()\ns = 0\nfor i in range(10**7):\n"
-            "    s += i * i\nprint(time.perf_counter() - t)")
-    procs = [subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE,
+    """Wall time [s] of the later of two copies of :data:`LOOP` started at once."""
+    procs = [subprocess.Popen([sys.executable, "-c", LOOP], stdout=subprocess.PIPE,
                               text=True) for _ in range(2)]
     return max(float(p.communicate()[0]) for p in procs)
 

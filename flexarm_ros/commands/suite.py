@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -101,9 +102,13 @@ def run_suite(args: argparse.Namespace) -> tuple[int, Path]:
     try:
         results = run_all(requests, jobs, finished, begun)
     except KeyboardInterrupt:           # what ended is kept: its bags, and this index
-        folder.mkdir(parents=True, exist_ok=True)
-        (folder / "suite.json").write_text(json.dumps(
-            summary_of([ended[i] for i in sorted(ended)], interrupted=True), indent=2))
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            (folder / "suite.json").write_text(json.dumps(
+                summary_of([ended[i] for i in sorted(ended)], interrupted=True), indent=2))
+        except OSError as exc:
+            print(f"flexarm suite: cannot write {folder / 'suite.json'}: "
+                  f"{exc.strerror or exc}", file=sys.stderr)
         raise
     finally:
         bar.close()
