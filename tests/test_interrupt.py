@@ -66,7 +66,7 @@ def test_ctrl_c_of_a_suite_with_runs_side_by_side_closes_every_bag(tmp_path: Pat
 
     def ctrl_c(proc: subprocess.Popen[str]) -> list[int]:
         deadline = time.monotonic() + 180
-        while time.monotonic() < deadline:    # two runs under way, one well into its bag
+        while time.monotonic() < deadline:    # a run ended (the largest bag), two under way
             bags = sorted(tmp_path.glob("*/*/*.mcap"), key=lambda p: p.stat().st_size)
             if len(bags) >= 3 and bags[-1].stat().st_size > 300_000:  # one run ended
                 break
