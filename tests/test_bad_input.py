@@ -189,7 +189,7 @@ def params_files(tmp_path: Path) -> dict[str, Path]:
 
 NODE_CASES = [
     ("unknown-name", ["-p", "kpp:=60.0"],
-     "parameter kpp is not a parameter of pd_node; allowed: command_key_file, config_file"),
+     "parameter kpp is not a parameter of pd_node; allowed: batch, command_key_file, config_file"),
     ("missing-params-file", ["--params-file", "{missing}"], "missing.yaml: no such file"),
     ("broken-params-file", ["--params-file", "{broken}"], "YAML syntax error at line 4"),
     ("duplicate-in-params-file", ["--params-file", "{duplicate}"],

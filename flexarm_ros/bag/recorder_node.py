@@ -24,6 +24,7 @@ from flexarm_ros.ros.authority import AUTHORITY_DEFAULTS, AuthorityParams
 from flexarm_ros.ros.diagnostics import Diagnostics
 from flexarm_ros.ros.gate import wait_for_driver
 from flexarm_ros.ros.params import declare, run_node
+from flexarm_ros.ros.realtime import schedule
 from flexarm_ros.ros.services import serve_trigger
 from flexarm_ros.ros.spin import executor_for, spin_until
 
@@ -53,6 +54,7 @@ class RecorderNode(Node):
 
     def __init__(self, **node_kwargs: Any) -> None:
         super().__init__("recorder_node", **node_kwargs)
+        schedule(self)                  # SCHED_BATCH in lockstep (RunRequest.readers_batched)
         self.params = p = declare(self, RecorderParams, {
             "bag_dir": "", "chunk_bytes": DEFAULT_CHUNK_BYTES, "depth": c.HISTORY_DEPTH,
             "drain_s": 0.3, "lockstep": False, "writer_process": False, "wait_start": False,

@@ -15,6 +15,7 @@ from flexarm_ros.ros.cpu_latency import MAX_US
 from flexarm_ros.runs import orchestrator
 from flexarm_ros.runs.graph import realtime_scheduling
 from flexarm_ros.runs.orchestrator import RunRequest, RunResult
+from flexarm_ros.runs.request import READER_SCHEDULING
 from flexarm_ros.runs.scenarios import MAX_DURATION_S, load_scenario
 
 if TYPE_CHECKING:
@@ -46,6 +47,11 @@ def add_common(parser: argparse.ArgumentParser) -> None:
                              "instead of sleeping; off: ask nothing; auto, the default: 0 "
                              "with node processes, off with --in-process); where the "
                              "kernel refuses, the run says so and goes on")
+    parser.add_argument("--reader-scheduling", choices=READER_SCHEDULING, default="batch",
+                        help="lockstep with node processes: every node process but the "
+                             "plant's runs under SCHED_BATCH (batch, the default: woken by "
+                             "the plant's messages, they leave it its CPU until it waits "
+                             "for the commands) or the normal scheduler")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -111,7 +117,8 @@ def request_from(args: argparse.Namespace, scenario_name: str, bag_root: Path,
         also_allowed=tuple(getattr(args, "allow_commander", ())),
         estop_at_s=getattr(args, "estop_at", None), live_port=getattr(args, "live", None),
         scheduling=scheduling_from(args), max_missed_percent=limit,
-        cpu_latency_us=cpu_latency_from(args.cpu_latency))
+        cpu_latency_us=cpu_latency_from(args.cpu_latency),
+        reader_scheduling=getattr(args, "reader_scheduling", "batch"))
 
 
 def cpu_latency_from(text: str) -> int | Literal["auto"] | None:
@@ -169,6 +176,8 @@ def describe(r: RunResult) -> str:
                 f"late p99 / max: {late['p99']:.0f} / {late['max']:.0f} us")
     if r.cpu_latency != "not asked":
         lines.append(f"  CPU wake-up latency: {r.cpu_latency}")
+    if r.reader_scheduling != "normal":
+        lines.append(f"  the plant's readers: {r.reader_scheduling}")
     if r.rejected:
         lines.append(f"  rejected commands: {r.rejected}")
     lines.append(f"  bag: {r.bag}")

@@ -1,5 +1,20 @@
-"""A realtime process's scheduling: ``SCHED_FIFO``, ``mlockall``, CPU affinity and a
-CPU wake-up latency (:mod:`flexarm_ros.ros.cpu_latency`), where the machine allows them.
+"""A node process's scheduling: ``SCHED_FIFO``, ``mlockall``, CPU affinity and a CPU
+wake-up latency (:mod:`flexarm_ros.ros.cpu_latency`) for realtime, ``SCHED_BATCH`` for a
+lockstep plant's readers, where the machine allows them.
+
+``SCHED_BATCH`` (``batch``): a thread of this process that a message wakes does not
+preempt the thread running on that CPU, and waits for it to block or use up its slice.
+In a lockstep run with node processes the plant's sample fans out to every reader
+process, and each one woken at the normal policy took the CPU from the plant in the
+middle of its publishes: six processes, traced (``python benchmarks/run.py trace``,
+2026-12-25), the plant's three publishes took 400 us of an 837 us sample, one of them
+202 us for its four reader processes. With the readers under ``SCHED_BATCH`` the plant
+sends its sample and blocks for the commands, and as the plant stays at the normal
+policy, the commands' arrival wakes it ahead of the readers. 10 s of ``pd_appf``, 5
+rounds taking turns: stepping 5.76 s against 7.87 s with six processes, 2.90 s against
+3.32 s grouped (medians; ``benchmarks/results.md``, "The plant's readers under
+SCHED_BATCH"). The orchestrator asks it of every node process but the plant's in a
+lockstep run (:attr:`flexarm_ros.runs.request.RunRequest.readers_batched`).
 
 :func:`apply_scheduling` puts every thread of the process (the middleware's receive
 threads included; threads made later inherit it) under ``SCHED_FIFO`` and on the
@@ -45,7 +60,8 @@ _MCL_CURRENT, _MCL_FUTURE = 1, 2
 
 @dataclass(frozen=True)
 class SchedulingParams:
-    """How a realtime process is scheduled (the plant node's and the controllers')."""
+    """How a node process is scheduled (the plant node's, the controllers' and the
+    recorder's)."""
 
     rt_priority: int = spec_default(
         0, "1", "SCHED_FIFO priority of every thread of this process, 1-98; 0: the normal "
@@ -58,10 +74,18 @@ class SchedulingParams:
         -1, "us", "hold every CPU able to wake within this many microseconds while the "
         "process lives (/dev/cpu_dma_latency; 0: idle CPUs poll); -1: ask nothing",
         low=-1, high=MAX_US)
+    batch: bool = spec_default(
+        False, "1", "SCHED_BATCH: this process's threads, woken by a message, do not "
+        "preempt the thread that sent it (a lockstep plant's readers); false: the normal "
+        "scheduler")
 
     def validate(self, where: str) -> None:
-        """Refuse CPUs this process may not use."""
+        """Refuse CPUs this process may not use, and two policies at once."""
         check_cpus(self.cpus, where=where)
+        if self.batch and self.rt_priority:
+            raise ConfigError(f"{where} batch with rt_priority {self.rt_priority}; allowed: "
+                              "one policy (batch for SCHED_BATCH, rt_priority for "
+                              "SCHED_FIFO)")
 
 
 SCHEDULING_DEFAULTS = {f.name: f.default for f in dataclasses.fields(SchedulingParams)}
@@ -120,6 +144,13 @@ def apply_scheduling(p: SchedulingParams) -> list[str]:
         except OSError as exc:
             said.append(f"SCHED_FIFO refused ({exc.strerror}; it needs root or "
                         "CAP_SYS_NICE and an rtprio limit): the normal scheduler")
+    elif p.batch:
+        try:
+            each_thread(lambda tid: os.sched_setscheduler(tid, os.SCHED_BATCH,
+                                                          os.sched_param(0)))
+            said.append("SCHED_BATCH")
+        except OSError as exc:
+            said.append(f"SCHED_BATCH refused ({exc.strerror}): the normal scheduler")
     elif os.sched_getscheduler(0) == os.SCHED_FIFO:     # inherited (chrt -f N ...)
         said.append(f"SCHED_FIFO priority {os.sched_getparam(0).sched_priority}, inherited"
                     + _senders_said(senders_round_robin(SETTLE_S)))

@@ -42,7 +42,12 @@ from flexarm_ros.runs.graph import LOOP_NODES, compose
 from flexarm_ros.runs.in_process import run_in_process
 from flexarm_ros.runs.live import serving
 from flexarm_ros.runs.processes import child_env, run_processes
-from flexarm_ros.runs.request import REALTIME_DEFAULT_HZ, RunRequest, RunResult
+from flexarm_ros.runs.request import (
+    READER_SCHEDULING,
+    REALTIME_DEFAULT_HZ,
+    RunRequest,
+    RunResult,
+)
 from flexarm_ros.runs.support import Plan, Progress, RunError, read_summary
 
 __all__ = ["RunError", "RunRequest", "RunResult", "child_env", "plan", "run"]
@@ -103,6 +108,9 @@ def check(request: RunRequest) -> tuple[Config, float, dict[str, Any]]:
     asked = request.cpu_latency_us
     if asked not in (None, "auto") and not (isinstance(asked, int) and 0 <= asked <= MAX_US):
         raise ConfigError(f"--cpu-latency {asked!r}; allowed: 0 to {MAX_US} us, off or auto")
+    if request.reader_scheduling not in READER_SCHEDULING:
+        raise ConfigError(f"--reader-scheduling {request.reader_scheduling!r}; allowed: "
+                          f"{' or '.join(READER_SCHEDULING)}")
     if rate is not None:
         extra = {**extra, "plant": {**extra.get("plant", {}), "rate_hz": float(rate)}}
     cfg = sc.config(request.base_config, extra)
@@ -142,6 +150,9 @@ def plan(request: RunRequest) -> Plan:
                     if request.also_allowed else ())
     nodes = [dataclasses.replace(n, params={**n.params, **request.scheduling[n.name]})
              if n.name in request.scheduling else n for n in nodes]
+    if request.readers_batched:     # the plant's readers: SCHED_BATCH (RunRequest)
+        nodes = [dataclasses.replace(n, params={**n.params, "batch": True})
+                 if n.name != "plant_node" else n for n in nodes]
     return Plan(cfg, nodes, bag_dir, cfg.plant.rate_hz, duration, summary)
 
 
@@ -171,6 +182,8 @@ def run(request: RunRequest, progress: Progress | None = None) -> RunResult:
         try:
             with CpuLatency(request.cpu_latency_asked) as wake:    # while the nodes run
                 result.cpu_latency = wake.said
+                result.reader_scheduling = "SCHED_BATCH" if request.readers_batched \
+                    else "normal"
                 summary, wall, report = runner(p, request, lease.domain_id, progress)
         except RunError as exc:
             result.status, result.reason = 1, str(exc)

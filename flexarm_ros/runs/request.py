@@ -11,6 +11,8 @@ from typing import Any, Literal
 from flexarm_ros.runs.scenarios import Scenario
 
 REALTIME_DEFAULT_HZ = 500.0
+READER_SCHEDULING = ("batch", "normal")
+"""The policies the plant's readers may run under (:attr:`RunRequest.reader_scheduling`)."""
 
 
 @dataclass(frozen=True)
@@ -61,6 +63,23 @@ class RunRequest:
     """The CPU wake-up latency the run asks the kernel for while its nodes run [us]
     (:mod:`flexarm_ros.ros.cpu_latency`; 0: idle CPUs poll); None: nothing asked; auto:
     0 with node processes, nothing in one process (:attr:`cpu_latency_asked`)."""
+
+    reader_scheduling: Literal["batch", "normal"] = "batch"
+    """The scheduling policy of the plant's readers in a lockstep run with node
+    processes (every node process but the plant's): ``batch`` (``SCHED_BATCH``) or
+    ``normal``; in one process, or in realtime, the nodes keep theirs whatever it says
+    (:attr:`readers_batched`)."""
+
+    @property
+    def readers_batched(self) -> bool:
+        """Whether the node processes but the plant's run under ``SCHED_BATCH``: in a
+        lockstep run with node processes unless ``reader_scheduling`` is ``normal``.
+        Their wake-ups then leave the plant its CPU while it sends a sample: 10 s of
+        ``pd_appf``, stepping 5.76 s against 7.87 s with six processes and 2.90 s
+        against 3.32 s grouped (medians of 5 taking turns; ``benchmarks/results.md``,
+        "The plant's readers under SCHED_BATCH"). Realtime runs are not changed: their
+        scheduling is measured apart (``--rt-priority``)."""
+        return self.reader_scheduling == "batch" and not (self.in_process or self.realtime)
 
     @property
     def cpu_latency_asked(self) -> int | None:
@@ -130,6 +149,9 @@ class RunResult:
     cpu_latency: str = "not asked"
     """The CPU wake-up latency held while the run went ("0 us, held"), or why none was
     (:class:`~flexarm_ros.ros.cpu_latency.CpuLatency`)."""
+    reader_scheduling: str = "normal"
+    """The plant's readers' policy: SCHED_BATCH (lockstep with node processes), or
+    normal."""
 
     def as_dict(self) -> dict[str, Any]:
         """Plain data for JSON."""
