@@ -3,7 +3,7 @@
 Each figure is measured here, now; comparisons are ratios of runs made side by
 side in this one process. Pass section names to run only some of them:
 ``python benchmarks/run.py commands threads core calls graph floor realtime rtfloor scaling
-recorder profile sweep replay testcpu suite cpulatency trace``.
+recorder profile sweep replay testcpu suite cpulatency trace batch``.
 """
 
 from __future__ import annotations
@@ -34,6 +34,7 @@ import graph  # noqa: E402
 import kernel_calls  # noqa: E402
 import math_threads  # noqa: E402
 import numpy  # noqa: E402
+import reader_scheduling  # noqa: E402
 import recorder  # noqa: E402
 import replay  # noqa: E402
 import rt_floor  # noqa: E402
@@ -45,7 +46,7 @@ import sweep  # noqa: E402
 
 SECTIONS = ("commands", "threads", "core", "calls", "graph", "floor", "realtime", "rtfloor",
             "scaling", "recorder", "profile", "sweep", "replay", "testcpu", "suite",
-            "cpulatency", "trace")
+            "cpulatency", "trace", "batch")
 
 
 def cpu() -> str:
@@ -141,6 +142,7 @@ def main(argv: list[str]) -> int:
         "suite": lambda: commands.suite_jobs(),
         "cpulatency": lambda: cpu_latency.cpu_latency(),
         "trace": lambda: sample_trace.sample_trace(),
+        "batch": lambda: reader_scheduling.reader_scheduling(),
     }
     for name in chosen:
         t0 = time.perf_counter()

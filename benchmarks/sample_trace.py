@@ -1,13 +1,14 @@
-"""Where a grouped lockstep sample's time goes, callback by callback, and what the
-machine's two CPUs give two busy processes.
+"""Where a lockstep sample's time goes across processes, callback by callback, and what
+the machine's two CPUs give two busy processes.
 
-A grouped run (``flexarm run pd_appf --grouped``) is two processes in lockstep: the
-plant's publishes a sample, the controllers' answers with the commands, the plant steps
-on both. :mod:`plugins.trace_callbacks` (a ``sitecustomize`` on PYTHONPATH) records each
-subscription callback and each publish in both, on the monotonic clock they share. From
-the records: what each callback costs per sample, and the sample's path from the
-plant's first publish to the next sample. The tracer slows the run a little; runs with
-and without it take turns, and the table says by how much.
+A run with node processes (``flexarm run pd_appf --grouped``: the plant's process and
+the controllers'; without ``--grouped``, six) is a loop in lockstep: the plant publishes
+a sample, the controllers answer with the commands, the plant steps on both.
+:mod:`plugins.trace_callbacks` (a ``sitecustomize`` on PYTHONPATH) records each
+subscription callback and each publish in every process, on the monotonic clock they
+share. From the records: what each callback costs per sample, and the sample's path from
+the plant's first publish to the next sample. The tracer slows the run a little; runs
+with and without it take turns, and the table says by how much.
 
 The second table times a pure-Python loop alone and two copies at once: on a machine
 with two whole cores the pair takes as long as one alone. What each layout across
@@ -34,8 +35,12 @@ Record = tuple[str, str, str, int, int]
 """kind (S: a subscription callback, P: a publish), node, topic, start and end [ns]."""
 
 
-def _grouped_run(duration: float, trace_dir: Path | None) -> tuple[float, int]:
-    """One ``flexarm run pd_appf --grouped``: its stepping wall time [s] and steps."""
+LAYOUTS = (("grouped (2 processes)", ["--grouped"]), ("six processes", []))
+"""Name and ``flexarm run`` options of the layouts traced."""
+
+
+def _run(duration: float, layout: list[str], trace_dir: Path | None) -> tuple[float, int]:
+    """One ``flexarm run pd_appf`` in ``layout``: its stepping wall time [s] and steps."""
     env = dict(os.environ)
     if trace_dir is not None:
         env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(TRACER), str(REPO),
@@ -43,7 +48,7 @@ def _grouped_run(duration: float, trace_dir: Path | None) -> tuple[float, int]:
         env["FLEXARM_TRACE_DIR"] = str(trace_dir)
     with tempfile.TemporaryDirectory() as tmp:
         res = subprocess.run([sys.executable, "-m", "flexarm_ros", "run", "pd_appf",
-                              "--duration", f"{duration:g}", "--grouped", "--json",
+                              "--duration", f"{duration:g}", *layout, "--json",
                               "--bag-dir", tmp], capture_output=True, text=True, cwd=REPO,
                              env=env, timeout=900)
         if res.returncode != 0:
@@ -61,18 +66,21 @@ def _load(path: Path) -> list[Record]:
     return rows
 
 
-def _processes(trace_dir: Path) -> tuple[list[Record], list[Record]]:
-    """The plant's records and the controllers' (the process whose PD answers)."""
-    plant = controllers = None
+def _processes(trace_dir: Path) -> dict[str, list[Record]]:
+    """Each node process's records, named by its nodes (``plant`` for the one that
+    publishes /clock); the command's (the orchestrator's node) and the zygote's (no
+    callback) are left out."""
+    found: dict[str, list[Record]] = {}
     for path in trace_dir.glob("trace-*.txt"):
         rows = _load(path)
+        nodes = sorted({r[1] for r in rows if r[0] == "S"} - {"flexarm_orchestrator"})
         if any(r[0] == "P" and r[2] == CLOCK for r in rows):
-            plant = rows
-        elif any(r[0] == "S" and r[1] == "pd_node" for r in rows):
-            controllers = rows
-    if plant is None or controllers is None:
+            found["plant"] = rows
+        elif nodes:
+            found[", ".join(n.removesuffix("_node") for n in nodes)] = rows
+    if "plant" not in found or len(found) < 2:
         raise RuntimeError(f"no plant or controllers trace in {trace_dir}")
-    return plant, controllers
+    return found
 
 
 def _costs(rows: list[Record], samples: int) -> list[tuple[str, float, float, float]]:
@@ -88,7 +96,8 @@ def _costs(rows: list[Record], samples: int) -> list[tuple[str, float, float, fl
 
 def _path(plant: list[Record], controllers: list[Record]) -> dict[str, list[float]]:
     """For each sample (the middle 60 %), times [us] from the plant's publish of its
-    sensor voltage to the steps of its round trip."""
+    sensor voltage to the steps of its round trip; ``controllers``: the records of every
+    other process, together."""
     sensor = sorted(r[3] for r in plant if r[0] == "P" and r[2] == SENSOR)
     clock_end = sorted(r[4] for r in plant if r[0] == "P" and r[2] == CLOCK)
     got = {t: sorted(r[3] for r in plant if r[0] == "S" and r[2] == t)
@@ -146,44 +155,57 @@ def _pair() -> float:
     return max(float(p.communicate()[0]) for p in procs)
 
 
-def sample_trace(repeats: int = 3, duration: float = 10.0) -> list[str]:
-    """The section: the traced run's tables, the tracer's cost, the machine's pair."""
+def _layout(name: str, layout: list[str], repeats: int, duration: float) -> list[str]:
+    """One layout's part of the section."""
     plain, traced, counts = [], [], []
     with tempfile.TemporaryDirectory() as tmp:
         for i in range(repeats):
-            wall, steps = _grouped_run(duration, None)
+            wall, steps = _run(duration, layout, None)
             plain.append(wall / steps * 1e6)
             (Path(tmp) / str(i)).mkdir()
-            wall, steps = _grouped_run(duration, Path(tmp) / str(i))
+            wall, steps = _run(duration, layout, Path(tmp) / str(i))
             traced.append(wall / steps * 1e6)
             counts.append(steps)
         middle = sorted(range(repeats), key=lambda i: traced[i])[repeats // 2]
-        plant, controllers = _processes(Path(tmp) / str(middle))
+        found = _processes(Path(tmp) / str(middle))
     steps = counts[middle]
     rows = [f"| {proc} | {what} | {calls:.2f} | {med:.1f} | {per:.1f} |"
-            for proc, rs in (("plant", plant), ("controllers", controllers))
+            for proc, rs in sorted(found.items(), key=lambda kv: kv[0] != "plant")
             for what, calls, med, per in _costs(rs, steps) if per >= 1.0]
-    path = _path(plant, controllers)
+    others = sorted((r for proc, rs in found.items() if proc != "plant" for r in rs),
+                    key=lambda r: r[3])
     path_rows = [f"| {what} | {median(v):.0f} | {_pct(v, 0.9):.0f} |"
-                 for what, v in path.items()]
+                 for what, v in _path(found["plant"], others).items()]
+    return [f"### {name}", "",
+            f"`flexarm run pd_appf --duration {duration:g} {' '.join(layout)}`".replace(
+                " `", "`"), "",
+            f"Stepping per sample, medians of {repeats}: {median(plain):.0f} us without the "
+            f"tracer, {median(traced):.0f} us with it "
+            f"({median(traced) / median(plain):.2f}x). The tables are the traced run of "
+            "median stepping.", "",
+            "| process (its nodes) | callback or publish | calls a sample | median [us] | "
+            "us a sample |", "|---|---|---:|---:|---:|", *rows, "",
+            "The path of one sample, from the plant's publish of its sensor voltage "
+            "(samples of the middle 60 % of the run; the controllers' callbacks summed over "
+            "their processes):", "", "| step | p50 [us] | p90 [us] |", "|---|---:|---:|",
+            *path_rows, ""]
+
+
+def sample_trace(repeats: int = 3, duration: float = 10.0) -> list[str]:
+    """The section: each layout's traced run, the tracer's cost, the machine's pair."""
+    parts = [line for name, layout in LAYOUTS
+             for line in _layout(name, layout, repeats, duration)]
     alone, pair = [], []
     for _ in range(5):
         alone.append(_spin())
         pair.append(_pair())
     capacity = 2 * median(alone) / median(pair)
-    return ["## Where a grouped lockstep sample's time goes (`pd_appf`, 1 kHz, callback by "
-            "callback)", "",
-            f"`flexarm run pd_appf --duration {duration:g} --grouped`, {repeats} runs with "
-            "the tracer (`benchmarks/plugins/trace_callbacks`) and as many without, taking "
-            "turns. Stepping per sample, medians: "
-            f"{median(plain):.0f} us without the tracer, {median(traced):.0f} us with it "
-            f"({median(traced) / median(plain):.2f}x). The tables are the traced run of "
-            "median stepping.", "",
-            "| process | callback or publish | calls a sample | median [us] | "
-            "us a sample |", "|---|---|---:|---:|---:|", *rows, "",
-            "A callback's time holds what it publishes. The path of one sample, from the "
-            "plant's publish of its sensor voltage (samples of the middle 60 % of the run):",
-            "", "| step | p50 [us] | p90 [us] |", "|---|---:|---:|", *path_rows, "",
+    return ["## Where a lockstep sample's time goes across processes (`pd_appf`, 1 kHz, "
+            "callback by callback)", "",
+            f"Per layout, {repeats} runs with the tracer (`benchmarks/plugins/"
+            "trace_callbacks`) and as many without, taking turns. A callback's time holds "
+            "what it publishes.", "", *parts,
+            "### The machine's two CPUs", "",
             "Two busy processes side by side: a pure-Python loop of 10^7 squares, median of "
             f"5, {median(alone):.2f} s alone and {median(pair):.2f} s for the later of two "
             f"started at once: the two CPUs do {capacity:.2f} times the work of one (2.00 "

@@ -10,10 +10,9 @@ middle of its publishes: six processes, traced (``python benchmarks/run.py trace
 2026-12-25), the plant's three publishes took 400 us of an 837 us sample, one of them
 202 us for its four reader processes. With the readers under ``SCHED_BATCH`` the plant
 sends its sample and blocks for the commands, and as the plant stays at the normal
-policy, the commands' arrival wakes it ahead of the readers. 10 s of ``pd_appf``, 5
-rounds taking turns: stepping 5.76 s against 7.87 s with six processes, 2.90 s against
-3.32 s grouped (medians; ``benchmarks/results.md``, "The plant's readers under
-SCHED_BATCH"). The orchestrator asks it of every node process but the plant's in a
+policy, the commands' arrival wakes it ahead of the readers. A 30 s ``pd_appf`` with
+six processes took 18.1 s against 22.2 s, grouped 12.8 s against 12.7 s (medians of 3
+taking turns; ``benchmarks/results.md``, "The plant's readers under SCHED_BATCH"). The orchestrator asks it of every node process but the plant's in a
 lockstep run (:attr:`flexarm_ros.runs.request.RunRequest.readers_batched`).
 
 :func:`apply_scheduling` puts every thread of the process (the middleware's receive

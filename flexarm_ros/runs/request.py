@@ -74,11 +74,11 @@ class RunRequest:
     def readers_batched(self) -> bool:
         """Whether the node processes but the plant's run under ``SCHED_BATCH``: in a
         lockstep run with node processes unless ``reader_scheduling`` is ``normal``.
-        Their wake-ups then leave the plant its CPU while it sends a sample: 10 s of
-        ``pd_appf``, stepping 5.76 s against 7.87 s with six processes and 2.90 s
-        against 3.32 s grouped (medians of 5 taking turns; ``benchmarks/results.md``,
-        "The plant's readers under SCHED_BATCH"). Realtime runs are not changed: their
-        scheduling is measured apart (``--rt-priority``)."""
+        Their wake-ups then leave the plant its CPU while it sends a sample: a 30 s
+        ``pd_appf`` with six processes took 18.1 s against 22.2 s (median of 3; 10 s of
+        it stepped in 5.76 s against 7.87 s, median of 5), grouped 12.8 s against 12.7 s
+        (``benchmarks/results.md``, "The plant's readers under SCHED_BATCH"). Realtime
+        runs are not changed: their scheduling is measured apart (``--rt-priority``)."""
         return self.reader_scheduling == "batch" and not (self.in_process or self.realtime)
 
     @property
