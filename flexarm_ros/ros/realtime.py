@@ -12,8 +12,9 @@ middle of its publishes: six processes, traced (``python benchmarks/run.py trace
 sends its sample and blocks for the commands, and as the plant stays at the normal
 policy, the commands' arrival wakes it ahead of the readers. A 30 s ``pd_appf`` with
 six processes took 18.1 s against 22.2 s, grouped 12.8 s against 12.7 s (medians of 3
-taking turns; ``benchmarks/results.md``, "The plant's readers under SCHED_BATCH"). The orchestrator asks it of every node process but the plant's in a
-lockstep run (:attr:`flexarm_ros.runs.request.RunRequest.readers_batched`).
+taking turns; ``benchmarks/results.md``, "The plant's readers under SCHED_BATCH"). The
+orchestrator asks it of every node process but the plant's in a lockstep run
+(:attr:`flexarm_ros.runs.request.RunRequest.readers_batched`).
 
 :func:`apply_scheduling` puts every thread of the process (the middleware's receive
 threads included; threads made later inherit it) under ``SCHED_FIFO`` and on the
