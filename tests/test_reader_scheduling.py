@@ -183,3 +183,20 @@ def test_an_unknown_policy_on_the_command_line_is_one_line_and_exit_2(tmp_path: 
         "flexarm run: error: argument --reader-scheduling: invalid choice: 'fast' (choose "
         "from 'batch', 'normal')"], res.stderr
     assert not (tmp_path / "bags").exists()
+
+
+_INHERITED = """
+import os
+os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))   # as chrt -f 1 would
+from flexarm_ros.ros.realtime import SchedulingParams, apply_scheduling
+print("; ".join(apply_scheduling(SchedulingParams(batch=True))))
+print(os.sched_getscheduler(0) == os.SCHED_FIFO)
+"""
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="SCHED_FIFO needs root or CAP_SYS_NICE")
+def test_a_process_that_inherited_sched_fifo_keeps_it() -> None:
+    res = subprocess.run([sys.executable, "-c", _INHERITED], capture_output=True, text=True,
+                         timeout=60, env={**os.environ, "PYTHONPATH": str(REPO)})
+    assert res.stdout.splitlines() == [
+        "SCHED_FIFO priority 1, inherited; batch not applied over it", "True"], res.stderr

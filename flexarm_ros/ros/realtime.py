@@ -4,6 +4,7 @@ lockstep plant's readers, where the machine allows them.
 
 ``SCHED_BATCH`` (``batch``): a thread of this process that a message wakes does not
 preempt the thread running on that CPU, and waits for it to block or use up its slice.
+A process that inherited ``SCHED_FIFO`` (``chrt -f N``) keeps it.
 In a lockstep run with node processes the plant's sample fans out to every reader
 process, and each one woken at the normal policy took the CPU from the plant in the
 middle of its publishes: six processes, traced (``python benchmarks/run.py trace``,
@@ -144,6 +145,10 @@ def apply_scheduling(p: SchedulingParams) -> list[str]:
         except OSError as exc:
             said.append(f"SCHED_FIFO refused ({exc.strerror}; it needs root or "
                         "CAP_SYS_NICE and an rtprio limit): the normal scheduler")
+    elif os.sched_getscheduler(0) == os.SCHED_FIFO:     # inherited (chrt -f N ...)
+        said.append(f"SCHED_FIFO priority {os.sched_getparam(0).sched_priority}, inherited"
+                    + _senders_said(senders_round_robin(SETTLE_S))
+                    + ("; batch not applied over it" if p.batch else ""))
     elif p.batch:
         try:
             each_thread(lambda tid: os.sched_setscheduler(tid, os.SCHED_BATCH,
@@ -151,9 +156,6 @@ def apply_scheduling(p: SchedulingParams) -> list[str]:
             said.append("SCHED_BATCH")
         except OSError as exc:
             said.append(f"SCHED_BATCH refused ({exc.strerror}): the normal scheduler")
-    elif os.sched_getscheduler(0) == os.SCHED_FIFO:     # inherited (chrt -f N ...)
-        said.append(f"SCHED_FIFO priority {os.sched_getparam(0).sched_priority}, inherited"
-                    + _senders_said(senders_round_robin(SETTLE_S)))
     return said
 
 
