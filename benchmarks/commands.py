@@ -15,6 +15,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from statistics import median
 
@@ -53,7 +54,23 @@ def _run(scenario: str, duration: float, layout: list[str],
         summary = json.loads((Path(out["bag"]) / "plant_summary.json").read_text())
     first = summary["started_unix"] - out["_t0"]
     tail = out["_t1"] - summary["finished_unix"]
-    return {"wall": wall, "first": first, "tail": tail, "rtf": duration / wall}
+    return {"wall": wall, "first": first, "tail": tail, "rtf": duration / wall,
+            "stepping": summary["finished_unix"] - summary["started_unix"],
+            "steps": summary["steps"]}
+
+
+def taking_turns(layouts: Sequence[tuple[str, list[str]]],
+                 settings: Sequence[tuple[str, list[str]]], repeats: int, duration: float,
+                 scenario: str = "pd_appf") -> dict[tuple[str, str], list[dict[str, float]]]:
+    """``flexarm run SCENARIO`` in each layout with each setting, one run of each per
+    round for ``repeats`` rounds: (layout, setting) -> each run's :func:`_run` figures."""
+    got: dict[tuple[str, str], list[dict[str, float]]] = {}
+    for _ in range(repeats):
+        for name, layout in layouts:
+            for setting, options in settings:
+                got.setdefault((name, setting), []).append(
+                    _run(scenario, duration, [*layout, *options], {}))
+    return got
 
 
 def whole_commands(repeats: int = 5, duration: float = 30.0) -> list[str]:

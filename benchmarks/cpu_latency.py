@@ -9,7 +9,7 @@ from __future__ import annotations
 import tempfile
 from statistics import median
 
-from commands import _timed
+from commands import _timed, taking_turns
 
 LOCKSTEP = (("in process", ["--in-process"]), ("grouped (2 processes)", ["--grouped"]),
             ("six processes", []))
@@ -24,17 +24,10 @@ realtime section's best layout (``flexarm_ros.runs.graph.realtime_scheduling``).
 def cpu_latency(repeats: int = 3, duration: float = 30.0, rt_duration: float = 20.0
                 ) -> list[str]:
     """Median of ``repeats`` per layout and setting, the settings taking turns."""
-    walls: dict[tuple[str, str], list[float]] = {}
-    for _ in range(repeats):
-        for name, layout in LOCKSTEP:
-            for setting, options in SETTINGS:
-                with tempfile.TemporaryDirectory() as tmp:
-                    wall, _ = _timed(["run", "pd_appf", "--duration", f"{duration:g}",
-                                      "--json", "--bag-dir", tmp, *layout, *options])
-                walls.setdefault((name, setting), []).append(wall)
+    got = taking_turns(LOCKSTEP, SETTINGS, repeats, duration)
     rows = []
     for name, _ in LOCKSTEP:
-        held, off = (median(walls[(name, s)]) for s, _ in SETTINGS)
+        held, off = (median(r["wall"] for r in got[(name, s)]) for s, _ in SETTINGS)
         rows.append(f"| {name} | {held:.2f} | {duration / held:.2f} | {off:.2f} | "
                     f"{duration / off:.2f} | {off / held:.2f} |")
     rt: dict[str, list[dict]] = {}

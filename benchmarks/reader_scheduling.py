@@ -6,12 +6,9 @@ a lockstep run with node processes defaults to ``batch``
 
 from __future__ import annotations
 
-import json
-import tempfile
-from pathlib import Path
 from statistics import median
 
-from commands import _timed
+from commands import taking_turns
 
 LAYOUTS = (("grouped (2 processes)", ["--grouped"]), ("six processes", []))
 SETTINGS = (("SCHED_BATCH", ["--reader-scheduling", "batch"]),
@@ -20,20 +17,12 @@ SETTINGS = (("SCHED_BATCH", ["--reader-scheduling", "batch"]),
 
 def reader_scheduling(repeats: int = 3, duration: float = 30.0) -> list[str]:
     """Median of ``repeats`` per layout and setting: the whole command and its stepping."""
-    got: dict[tuple[str, str], list[tuple[float, float]]] = {}
-    for _ in range(repeats):
-        for name, layout in LAYOUTS:
-            for setting, options in SETTINGS:
-                with tempfile.TemporaryDirectory() as tmp:
-                    wall, out = _timed(["run", "pd_appf", "--duration", f"{duration:g}",
-                                        "--json", "--bag-dir", tmp, *layout, *options])
-                    s = json.loads((Path(out["bag"]) / "plant_summary.json").read_text())
-                got.setdefault((name, setting), []).append(
-                    (wall, s["finished_unix"] - s["started_unix"]))
+    got = taking_turns(LAYOUTS, SETTINGS, repeats, duration)
     rows = []
     for name, _ in LAYOUTS:
-        (bw, bs), (nw, ns) = ((median(w for w, _ in got[(name, s)]),
-                               median(st for _, st in got[(name, s)])) for s, _ in SETTINGS)
+        (bw, bs), (nw, ns) = ((median(r["wall"] for r in got[(name, s)]),
+                               median(r["stepping"] for r in got[(name, s)]))
+                              for s, _ in SETTINGS)
         rows.append(f"| {name} | {bw:.2f} | {duration / bw:.2f} | {bs:.2f} | {nw:.2f} | "
                     f"{duration / nw:.2f} | {ns:.2f} | {nw / bw:.2f} | {ns / bs:.2f} |")
     return ["## The plant's readers under SCHED_BATCH (`flexarm run --reader-scheduling`)", "",

@@ -18,7 +18,6 @@ processes can gain from running its processes side by side depends on it.
 from __future__ import annotations
 
 import bisect
-import json
 import os
 import subprocess
 import sys
@@ -26,6 +25,8 @@ import tempfile
 from collections import defaultdict
 from pathlib import Path
 from statistics import median
+
+from commands import _run as run_command
 
 REPO = Path(__file__).resolve().parents[1]
 TRACER = Path(__file__).resolve().parent / "plugins" / "trace_callbacks"
@@ -40,22 +41,14 @@ LAYOUTS = (("grouped (2 processes)", ["--grouped"]), ("six processes", []))
 
 
 def _run(duration: float, layout: list[str], trace_dir: Path | None) -> tuple[float, int]:
-    """One ``flexarm run pd_appf`` in ``layout``: its stepping wall time [s] and steps."""
-    env = dict(os.environ)
-    if trace_dir is not None:
-        env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(TRACER), str(REPO),
-                                                           env.get("PYTHONPATH", "")]))
-        env["FLEXARM_TRACE_DIR"] = str(trace_dir)
-    with tempfile.TemporaryDirectory() as tmp:
-        res = subprocess.run([sys.executable, "-m", "flexarm_ros", "run", "pd_appf",
-                              "--duration", f"{duration:g}", *layout, "--json",
-                              "--bag-dir", tmp], capture_output=True, text=True, cwd=REPO,
-                             env=env, timeout=900)
-        if res.returncode != 0:
-            raise RuntimeError(f"flexarm run: exit {res.returncode}: {res.stderr[-500:]}")
-        out = json.loads(res.stdout)
-        summary = json.loads((Path(out["bag"]) / "plant_summary.json").read_text())
-    return summary["finished_unix"] - summary["started_unix"], int(summary["steps"])
+    """One ``flexarm run pd_appf`` in ``layout`` (traced into ``trace_dir``, if given): its
+    stepping wall time [s] and steps."""
+    env = {} if trace_dir is None else {
+        "PYTHONPATH": os.pathsep.join(filter(None, [str(TRACER), str(REPO),
+                                                    os.environ.get("PYTHONPATH", "")])),
+        "FLEXARM_TRACE_DIR": str(trace_dir)}
+    got = run_command("pd_appf", duration, layout, env)
+    return got["stepping"], int(got["steps"])
 
 
 def _load(path: Path) -> list[Record]:

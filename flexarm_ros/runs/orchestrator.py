@@ -176,14 +176,14 @@ def run(request: RunRequest, progress: Progress | None = None) -> RunResult:
         p = plan(request)
         result = RunResult(request.scenario.name, 0, "", str(p.bag_dir),
                            str(Path(request.base_config).resolve()), request.layout,
-                           "realtime" if request.realtime else "lockstep", p.rate_hz)
+                           "realtime" if request.realtime else "lockstep", p.rate_hz,
+                           reader_scheduling="SCHED_BATCH" if request.readers_batched
+                           else "normal")
         runner = run_in_process if request.in_process else run_processes
         started = time.monotonic()
         try:
             with CpuLatency(request.cpu_latency_asked) as wake:    # while the nodes run
                 result.cpu_latency = wake.said
-                result.reader_scheduling = "SCHED_BATCH" if request.readers_batched \
-                    else "normal"
                 summary, wall, report = runner(p, request, lease.domain_id, progress)
         except RunError as exc:
             result.status, result.reason = 1, str(exc)
