@@ -15,6 +15,7 @@ from rclpy.task import Future
 from flexarm_ros.model.config import load_model_config
 from flexarm_ros.model.plant import Plant, build_plant_model
 from flexarm_ros.model.plant_io import PlantRun
+from flexarm_ros.ros.dds_profile import plant_shared_memory
 from flexarm_ros.ros.diagnostics import Diagnostics, plant_health
 from flexarm_ros.ros.inputs import RejectionLog, quiet_at_shutdown
 from flexarm_ros.ros.messages import index_of, stamp_ns
@@ -119,9 +120,10 @@ class PlantNode(Node):
 
 def main(args: list[str] | None = None) -> None:
     """Entry point of ``ros2 run flexarm_ros plant_node``. Its participant uses no
-    shared memory, so that a stopped reader cannot stop the plant
-    (:mod:`flexarm_ros.ros.dds_profile`)."""
-    run_node("plant_node", PlantNode, spin_run, args, shared_memory=False)
+    shared memory, so that a stopped reader cannot stop the plant, unless
+    ``FLEXARM_PLANT_TRANSPORT=shared-memory`` (a lockstep run's:
+    :mod:`flexarm_ros.ros.dds_profile`)."""
+    run_node("plant_node", PlantNode, spin_run, args, shared_memory=plant_shared_memory)
 
 
 if __name__ == "__main__":

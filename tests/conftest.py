@@ -12,7 +12,7 @@ import time
 import uuid
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import TypeVar
+from typing import Any, TypeVar
 
 import pytest
 
@@ -167,6 +167,25 @@ def flexarm_while(args: list[str], act: Callable[[subprocess.Popen[str]], T],
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
     return acted, proc.returncode, out, re.sub(r"[^\n]*\r", "", err)
+
+
+def assert_same_samples(a: Any, b: Any) -> None:
+    """Two bags (:func:`flexarm_ros.bag.reader.read_run`) of the same lockstep run hold
+    the same samples: every value of every topic, and as many messages of each;
+    ``/diagnostics`` is left out (once a second of each node's clock, its count varies)."""
+    import numpy as np
+
+    assert set(a.series) == set(b.series)
+    for topic, s in a.series.items():
+        if topic == "/diagnostics":
+            continue
+        other = b.series[topic]
+        np.testing.assert_array_equal(s.t, other.t, err_msg=topic)
+        assert set(s.values) == set(other.values), topic
+        for name, v in s.values.items():
+            np.testing.assert_array_equal(v, other.values[name], err_msg=f"{topic} {name}")
+    assert {k: v for k, v in a.counts.items() if k != "/diagnostics"} == {
+        k: v for k, v in b.counts.items() if k != "/diagnostics"}
 
 
 def descendants(parent: int, table: dict[int, tuple[int, int, list[str]]] | None = None

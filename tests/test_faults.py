@@ -311,22 +311,65 @@ def _fast_dds_segments(pid: int) -> int:
 
 
 @pytest.mark.timeout(300)
-def test_the_plants_process_maps_no_shared_memory_and_still_talks_to_every_node(
-        tmp_path: Path) -> None:
+@pytest.mark.parametrize("asked, said", [([], "shared memory"),
+                                         (["--plant-transport", "udp"], "UDP")],
+                         ids=["lockstep-default", "udp"])
+def test_the_plants_process_maps_shared_memory_as_asked_and_talks_to_every_node(
+        tmp_path: Path, asked: list[str], said: str) -> None:
     """A stopped reader's shared-memory port can block a writer (a realtime plant was
-    caught in that wait while the PD was stopped), so the plant's process keeps Fast
-    DDS's shared memory out (flexarm_ros/ros/dds_profile.py); the other nodes keep it,
-    and every topic still flows to and from the plant."""
-    proc = _start_run(tmp_path, "pd_appf", "--duration", "4")
+    caught in that wait while the PD was stopped), so on UDP the plant's process keeps
+    Fast DDS's shared memory out (flexarm_ros/ros/dds_profile.py); in lockstep, where the
+    plant waits for its readers anyway, it keeps it by default. The other nodes keep it
+    either way, and every topic flows to and from the plant."""
+    proc = _start_run(tmp_path, "pd_appf", "--duration", "4", *asked)
     _wait_for_progress(proc, tmp_path, 200_000, timeout=180)
     segments = {name: _fast_dds_segments(pid) for name, pid in _children(proc.pid).items()}
     out, err = proc.communicate(timeout=240)
     result = json.loads(out)
     assert result["status"] == 0, err[-2000:]
-    assert segments["plant_node"] == 0 and len(segments) == 6, segments
+    assert result["plant_transport"] == said
+    assert len(segments) == 6, segments
+    assert (segments["plant_node"] > 0) is (said == "shared memory"), segments
     assert all(n > 0 for name, n in segments.items() if name != "plant_node"), segments
     counts = _strict_count(Path(result["bag"]))
     samples = round(4 * result["rate_hz"])
+    for topic in (c.HUB_STATE.name, c.PZT_SENSOR_TOPIC.name, c.TORQUE_COMMAND.name,
+                  c.ACTUATOR_COMMAND.name):
+        assert counts[topic] == samples, (topic, counts)
+
+
+@pytest.mark.timeout(300)
+def test_a_lockstep_plant_on_shared_memory_goes_on_after_its_readers_stop(
+        tmp_path: Path) -> None:
+    """Lockstep, the plant on shared memory (the default): the recorder and the PD,
+    stopped 0.05 s at a time 40 times while the run goes, hold the plant at most until
+    they go on. The run ends as it would have, with every sample recorded once."""
+    duration = 6.0
+    proc = _start_run(tmp_path, "pd_appf", "--duration", str(duration))
+    _wait_for_progress(proc, tmp_path, 100_000, timeout=180)
+    nodes = _children(proc.pid)
+    stopped = 0
+    try:
+        for i in range(40):
+            victim = nodes["recorder_node" if i % 2 else "pd_node"]
+            if proc.poll() is not None:
+                break
+            os.kill(victim, signal.SIGSTOP)
+            time.sleep(0.05)
+            os.kill(victim, signal.SIGCONT)
+            stopped += 1
+            time.sleep(0.02)
+    finally:
+        for pid in nodes.values():
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGCONT)
+    out, err = proc.communicate(timeout=240)
+    result = json.loads(out)
+    assert result["status"] == 0, err[-2000:]
+    assert result["plant_transport"] == "shared memory"
+    assert stopped >= 20, f"the run ended after {stopped} stops"  # the stops met the run
+    counts = _strict_count(Path(result["bag"]))
+    samples = round(duration * result["rate_hz"])
     for topic in (c.HUB_STATE.name, c.PZT_SENSOR_TOPIC.name, c.TORQUE_COMMAND.name,
                   c.ACTUATOR_COMMAND.name):
         assert counts[topic] == samples, (topic, counts)
@@ -415,8 +458,8 @@ def test_a_pd_stopped_and_resumed_a_hundred_times_never_stops_the_plant(tmp_path
     """A reader's process stopped while it holds its Fast DDS shared-memory port's lock
     blocks a writer to that port until it resumes. With the plant on shared memory, 17
     of 400 such 0.1 s stops of the PD (4 runs of 100, 2026-12-22) left the plant's main
-    thread with no CPU time at all for the stop; so the plant keeps off shared memory
-    (flexarm_ros/ros/dds_profile.py), and in each stop it goes on stepping (10.6 ms of
+    thread with no CPU time at all for the stop; so a realtime plant keeps off shared
+    memory (flexarm_ros/ros/dds_profile.py), and in each stop it goes on stepping (10.6 ms of
     CPU or more in the 90 ms measured, in each of 400 stops)."""
     cycles, stop_s, run_s = 100, 0.1, 0.05
     proc = _start_run(tmp_path, "pd", "--realtime", "--duration",
@@ -424,6 +467,7 @@ def test_a_pd_stopped_and_resumed_a_hundred_times_never_stops_the_plant(tmp_path
     _wait_for_progress(proc, tmp_path, 300_000)
     nodes = _children(proc.pid)
     pd, plant = nodes["pd_node"], nodes["plant_node"]
+    assert _fast_dds_segments(plant) == 0       # realtime: the plant is on UDP alone
     ran_ms = []
     try:
         for _ in range(cycles):
@@ -439,6 +483,7 @@ def test_a_pd_stopped_and_resumed_a_hundred_times_never_stops_the_plant(tmp_path
             os.kill(pd, signal.SIGCONT)
     out, err = proc.communicate(timeout=120)
     assert json.loads(out)["status"] == 0, err[-2000:]
+    assert json.loads(out)["plant_transport"] == "UDP"
     stalled = [i for i, ms in enumerate(ran_ms) if ms < 1.0]
     assert not stalled, (f"the plant's main thread ran < 1 ms in {len(stalled)} of "
                          f"{cycles} stops of the PD: {[ran_ms[i] for i in stalled]} ms")

@@ -14,9 +14,8 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
-from conftest import REPO, descendants, flexarm_while, proc_table
+from conftest import REPO, assert_same_samples, descendants, flexarm_while, proc_table
 
 from flexarm_ros.bag.reader import read_run
 from flexarm_ros.runs.request import RunRequest
@@ -111,18 +110,7 @@ def test_the_policy_moves_no_sample(tmp_path: Path) -> None:
                              text=True, cwd=REPO, timeout=240)
         assert res.returncode == 0, res.stderr
         bags[policy] = read_run(Path(json.loads(res.stdout)["bag"]))
-    batch, normal = bags["batch"], bags["normal"]
-    assert set(batch.series) == set(normal.series)
-    for topic, s in batch.series.items():
-        if topic == "/diagnostics":             # 1 Hz of the node clock: its count varies
-            continue
-        other = normal.series[topic]
-        np.testing.assert_array_equal(s.t, other.t, err_msg=topic)
-        assert set(s.values) == set(other.values), topic
-        for name, v in s.values.items():
-            np.testing.assert_array_equal(v, other.values[name], err_msg=f"{topic} {name}")
-    assert {k: v for k, v in batch.counts.items() if k != "/diagnostics"} == {
-        k: v for k, v in normal.counts.items() if k != "/diagnostics"}
+    assert_same_samples(bags["batch"], bags["normal"])
 
 
 @pytest.mark.parametrize("request_, readers", [

@@ -15,7 +15,7 @@ from flexarm_ros.ros.cpu_latency import MAX_US
 from flexarm_ros.runs import orchestrator
 from flexarm_ros.runs.graph import realtime_scheduling
 from flexarm_ros.runs.orchestrator import RunRequest, RunResult
-from flexarm_ros.runs.request import READER_SCHEDULING
+from flexarm_ros.runs.request import PLANT_TRANSPORT, READER_SCHEDULING
 from flexarm_ros.runs.scenarios import MAX_DURATION_S, load_scenario
 
 if TYPE_CHECKING:
@@ -52,6 +52,11 @@ def add_common(parser: argparse.ArgumentParser) -> None:
                              "plant's runs under SCHED_BATCH (batch, the default: woken by "
                              "the plant's messages, they leave it its CPU until it waits "
                              "for the commands) or the normal scheduler")
+    parser.add_argument("--plant-transport", choices=PLANT_TRANSPORT, default="auto",
+                        help="what plant_node's process talks over with node processes: "
+                             "shared-memory (Fast DDS's, beside UDP), udp (a stopped "
+                             "reader cannot hold the plant), or auto, the default: shared "
+                             "memory in lockstep, UDP in realtime")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -118,7 +123,8 @@ def request_from(args: argparse.Namespace, scenario_name: str, bag_root: Path,
         estop_at_s=getattr(args, "estop_at", None), live_port=getattr(args, "live", None),
         scheduling=scheduling_from(args), max_missed_percent=limit,
         cpu_latency_us=cpu_latency_from(args.cpu_latency),
-        reader_scheduling=getattr(args, "reader_scheduling", "batch"))
+        reader_scheduling=getattr(args, "reader_scheduling", "batch"),
+        plant_transport=getattr(args, "plant_transport", "auto"))
 
 
 def cpu_latency_from(text: str) -> int | Literal["auto"] | None:
@@ -178,6 +184,8 @@ def describe(r: RunResult) -> str:
         lines.append(f"  CPU wake-up latency: {r.cpu_latency}")
     if r.reader_scheduling != "normal":
         lines.append(f"  the plant's readers: {r.reader_scheduling}")
+    if r.plant_transport:
+        lines.append(f"  the plant's transport: {r.plant_transport}")
     if r.rejected:
         lines.append(f"  rejected commands: {r.rejected}")
     lines.append(f"  bag: {r.bag}")

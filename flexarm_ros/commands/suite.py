@@ -73,7 +73,8 @@ def run_suite(args: argparse.Namespace) -> tuple[int, Path]:
                            duration_s=args.duration, in_process=args.in_process,
                            grouped=args.grouped, overrides=PLANTS[args.plant],
                            run_id=sc.name, cpu_latency_us=latency,
-                           reader_scheduling=getattr(args, "reader_scheduling", "batch"))
+                           reader_scheduling=getattr(args, "reader_scheduling", "batch"),
+                           plant_transport=getattr(args, "plant_transport", "auto"))
                 for sc in suite.scenarios]
     for request in requests:            # every run refused before the first one starts
         check(request)

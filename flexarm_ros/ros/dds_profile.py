@@ -5,17 +5,26 @@
   heartbeat every 50 ms (the defaults, 3 s each, cost a six-process run 1.5-3.5 s of
   discovery and the plant up to 3 s in its final wait for acknowledgements).
 - :data:`GRAPH_UDP` (``graph_dds_udp.xml``): the plant's process
-  (``use_profile(shared_memory=False)``). With ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``
-  rmw_fastrtps always adds Fast DDS's shared-memory transport, whatever a profile or
-  ``FASTDDS_BUILTIN_TRANSPORTS`` says; this profile sets up the same localhost discovery
-  over UDP alone, and the range becomes ``SYSTEM_DEFAULT`` (rmw_fastrtps then leaves the
-  profile's transports as they are). Under another range the plant's built-in
-  transports become ``UDPv4`` (``FASTDDS_BUILTIN_TRANSPORTS``). With
-  ``ROS_STATIC_PEERS`` set, LOCALHOST is left as it is (the peers are rmw's to add).
-  Why: a reader's process that stops while it holds its shared-memory port's mutex
-  blocks every writer that opens that port. A realtime plant was caught in that wait
-  (a futex on shared memory) while the PD process was stopped, and stopped stepping;
-  over UDP a stopped reader only misses datagrams, and the plant's watchdog acts.
+  (``use_profile(shared_memory=False)``), unless :data:`PLANT_TRANSPORT` says
+  ``shared-memory``, as the orchestrator's does in a lockstep run (below). With
+  ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` rmw_fastrtps always adds Fast DDS's
+  shared-memory transport, whatever a profile or ``FASTDDS_BUILTIN_TRANSPORTS`` says;
+  this profile sets up the same localhost discovery over UDP alone, and the range
+  becomes ``SYSTEM_DEFAULT`` (rmw_fastrtps then leaves the profile's transports as they
+  are). Under another range the plant's built-in transports become ``UDPv4``
+  (``FASTDDS_BUILTIN_TRANSPORTS``). With ``ROS_STATIC_PEERS`` set, LOCALHOST is left as
+  it is (the peers are rmw's to add). Why: a reader's process that stops while it holds
+  its shared-memory port's mutex blocks every writer that opens that port. A realtime
+  plant was caught in that wait (a futex on shared memory) while the PD process was
+  stopped, and stopped stepping; over UDP a stopped reader only misses datagrams, and
+  the plant's watchdog acts. In lockstep the plant waits for its readers anyway (for the
+  commands, and every 500 messages for their acknowledgements,
+  :mod:`flexarm_ros.ros.pacing`), and a stopped reader's port holds it only until the
+  reader goes on; there UDP only costs time: a 30 s ``pd_appf`` with six processes took
+  14.3 s on shared memory against 18.4 s on UDP (median of 4 taking turns, 2026-12-25;
+  ``benchmarks/results.md``, "The plant's transport"). So the orchestrator starts a
+  lockstep run's plant with ``FLEXARM_PLANT_TRANSPORT=shared-memory``
+  (:attr:`flexarm_ros.runs.request.RunRequest.plant_shared_memory`).
 - :data:`REPLAY` (``replay_writers.xml``): ``flexarm replay``'s process, whose writers
   send a heartbeat every 1 ms, so that ``--fast`` hears its readers' acknowledgements
   at once.
@@ -28,8 +37,10 @@ another RMW than Fast DDS, is left alone.
 from __future__ import annotations
 
 import os
-from collections.abc import MutableMapping
+from collections.abc import Mapping, MutableMapping
 from pathlib import Path
+
+from flexarm_ros.model.schema import ConfigError
 
 GRAPH = Path(__file__).with_name("graph_dds.xml")
 GRAPH_UDP = Path(__file__).with_name("graph_dds_udp.xml")
@@ -39,6 +50,26 @@ RANGE = "ROS_AUTOMATIC_DISCOVERY_RANGE"
 BUILTIN_TRANSPORTS = "FASTDDS_BUILTIN_TRANSPORTS"
 _USER_VARS = (VARIABLE, "FASTDDS_DEFAULT_PROFILES_FILE")
 _OURS = {str(GRAPH), str(GRAPH_UDP), str(REPLAY)}
+PLANT_TRANSPORT = "FLEXARM_PLANT_TRANSPORT"
+"""Environment variable: the plant process's transport, one of :data:`PLANT_TRANSPORTS`
+(unset: ``udp``)."""
+PLANT_TRANSPORTS = ("udp", "shared-memory")
+
+
+def plant_shared_memory(env: Mapping[str, str] | None = None) -> bool:
+    """Whether the plant's process keeps Fast DDS's shared memory, as
+    :data:`PLANT_TRANSPORT` in ``env`` (default: this process's environment) says.
+
+    Raises
+    ------
+    ConfigError
+        For a value not in :data:`PLANT_TRANSPORTS`.
+    """
+    value = (os.environ if env is None else env).get(PLANT_TRANSPORT, "udp")
+    if value not in PLANT_TRANSPORTS:
+        raise ConfigError(f"{PLANT_TRANSPORT}={value!r}; allowed: "
+                          f"{' or '.join(PLANT_TRANSPORTS)}")
+    return value == "shared-memory"
 
 
 def use_profile(profile: Path = GRAPH, env: MutableMapping[str, str] | None = None,

@@ -223,7 +223,8 @@ def collect_later() -> None:
 
 
 def run_node(name: str, make: Callable[[], Any], spin: Callable[[Any], int | None],
-             args: list[str] | None = None, shared_memory: bool = True) -> None:
+             args: list[str] | None = None,
+             shared_memory: bool | Callable[[], bool] = True) -> None:
     """The standard ``main()``: init, build the node, spin, shut down, exit.
 
     A :class:`ConfigError` (bad parameter or config file) prints one line and exits
@@ -239,10 +240,11 @@ class _StartInterruptedError(Exception):
 
 def run_nodes(name: str, make: Callable[[], list[Any]],
               spin: Callable[[list[Any]], int | None], args: list[str] | None = None,
-              shared_memory: bool = True) -> None:
+              shared_memory: bool | Callable[[], bool] = True) -> None:
     """:func:`run_node` for a process of several nodes (``make`` returns them all).
     ``shared_memory=False`` keeps Fast DDS's shared-memory transport out of the process
-    (:func:`~flexarm_ros.ros.dds_profile.use_profile`)."""
+    (:func:`~flexarm_ros.ros.dds_profile.use_profile`); a callable says so before
+    ``rclpy.init``, and may raise :class:`ConfigError`."""
     import rclpy
     from rclpy._rclpy_pybind11 import RCLError, UnknownROSArgsError
     from rclpy.exceptions import NotInitializedException
@@ -257,7 +259,8 @@ def run_nodes(name: str, make: Callable[[], list[Any]],
     interrupt.install()
     try:
         check_params_files(argv)
-        use_profile(shared_memory=shared_memory)    # discovery, heartbeats, transports
+        use_profile(shared_memory=shared_memory() if callable(shared_memory)
+                    else shared_memory)             # discovery, heartbeats, transports
         rclpy.init(args=argv)
     except ConfigError as exc:
         print(f"{name}: error: {exc}", file=sys.stderr)

@@ -24,6 +24,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Mapping
 from pathlib import Path
 from typing import IO, Any
 
@@ -236,17 +237,20 @@ class Launcher:
                 close_shared()
         return self._zygote
 
-    def start(self, name: str, command: list[str]) -> ForkedProcess | subprocess.Popen[bytes]:
-        """Start ``command`` (``python -m flexarm_ros.runs.launch MODULE ...``) as ``name``.
+    def start(self, name: str, command: list[str], extra_env: Mapping[str, str] | None = None
+              ) -> ForkedProcess | subprocess.Popen[bytes]:
+        """Start ``command`` (``python -m flexarm_ros.runs.launch MODULE ...``) as ``name``,
+        with ``extra_env`` in its environment besides the launcher's.
 
         Raises :class:`ZygoteError` when the zygote, up and forking, fails to fork."""
         log = self.logs / f"{name}.log"
+        env = {**self.env, **(extra_env or {})}
         zygote = self._fork_from()
         if zygote is not None:
-            return zygote.start(command, self.env, log)
+            return zygote.start(command, env, log)
         handle = open(log, "wb")
         self._handles.append(handle)
-        return subprocess.Popen(command, env=self.env, stdout=handle,
+        return subprocess.Popen(command, env=env, stdout=handle,
                                 stderr=subprocess.STDOUT, start_new_session=True)
 
     def close(self) -> None:

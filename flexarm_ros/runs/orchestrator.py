@@ -43,6 +43,7 @@ from flexarm_ros.runs.in_process import run_in_process
 from flexarm_ros.runs.live import serving
 from flexarm_ros.runs.processes import child_env, run_processes
 from flexarm_ros.runs.request import (
+    PLANT_TRANSPORT,
     READER_SCHEDULING,
     REALTIME_DEFAULT_HZ,
     RunRequest,
@@ -111,6 +112,9 @@ def check(request: RunRequest) -> tuple[Config, float, dict[str, Any]]:
     if request.reader_scheduling not in READER_SCHEDULING:
         raise ConfigError(f"--reader-scheduling {request.reader_scheduling!r}; allowed: "
                           f"{' or '.join(READER_SCHEDULING)}")
+    if request.plant_transport not in PLANT_TRANSPORT:
+        raise ConfigError(f"--plant-transport {request.plant_transport!r}; allowed: "
+                          f"{', '.join(PLANT_TRANSPORT[:-1])} or {PLANT_TRANSPORT[-1]}")
     if rate is not None:
         extra = {**extra, "plant": {**extra.get("plant", {}), "rate_hz": float(rate)}}
     cfg = sc.config(request.base_config, extra)
@@ -156,6 +160,14 @@ def plan(request: RunRequest) -> Plan:
     return Plan(cfg, nodes, bag_dir, cfg.plant.rate_hz, duration, summary)
 
 
+def _plant_transport(request: RunRequest) -> str:
+    """What plant_node's process talks over, for the run's summary ('' where there is
+    no such process apart)."""
+    if request.in_process or request.external_plant:
+        return ""
+    return "shared memory" if request.plant_shared_memory else "UDP"
+
+
 def run(request: RunRequest, progress: Progress | None = None) -> RunResult:
     """Run one scenario and return its summary (status 0 or 1).
 
@@ -178,7 +190,7 @@ def run(request: RunRequest, progress: Progress | None = None) -> RunResult:
                            str(Path(request.base_config).resolve()), request.layout,
                            "realtime" if request.realtime else "lockstep", p.rate_hz,
                            reader_scheduling="SCHED_BATCH" if request.readers_batched
-                           else "normal")
+                           else "normal", plant_transport=_plant_transport(request))
         runner = run_in_process if request.in_process else run_processes
         started = time.monotonic()
         try:

@@ -24,7 +24,7 @@ import yaml
 from flexarm_ros.model.plant_io import PlantSummary
 from flexarm_ros.ros import contract as c
 from flexarm_ros.ros import interrupt
-from flexarm_ros.ros.dds_profile import use_profile
+from flexarm_ros.ros.dds_profile import PLANT_TRANSPORT, use_profile
 from flexarm_ros.ros.threads import SETTLE_S, senders_round_robin
 from flexarm_ros.runs.external import ExternalReport, ExternalWatch
 from flexarm_ros.runs.forked import Launcher, ZygoteError
@@ -228,9 +228,12 @@ def _run(p: Plan, request: RunRequest, domain_id: int, progress: Progress | None
 
     clients: dict[str, Any] = {}
     try:
+        plant_env = {PLANT_TRANSPORT: "shared-memory" if request.plant_shared_memory
+                     else "udp"}
         for name, (_, command) in groups.items():
             try:
-                procs[name] = launcher.start(name, command)
+                procs[name] = launcher.start(name, command,
+                                             plant_env if name == "plant_node" else None)
             except ZygoteError as exc:
                 raise RunError(f"cannot start {name}", str(exc)) from None
         watch = ExternalWatch(monitor, p.rate_hz) if request.external_plant else None

@@ -13,6 +13,8 @@ from flexarm_ros.runs.scenarios import Scenario
 REALTIME_DEFAULT_HZ = 500.0
 READER_SCHEDULING = ("batch", "normal")
 """The policies the plant's readers may run under (:attr:`RunRequest.reader_scheduling`)."""
+PLANT_TRANSPORT = ("auto", "shared-memory", "udp")
+"""What the plant's process may talk over (:attr:`RunRequest.plant_transport`)."""
 
 
 @dataclass(frozen=True)
@@ -80,6 +82,27 @@ class RunRequest:
         (``benchmarks/results.md``, "The plant's readers under SCHED_BATCH"). Realtime
         runs are not changed: their scheduling is measured apart (``--rt-priority``)."""
         return self.reader_scheduling == "batch" and not (self.in_process or self.realtime)
+
+    plant_transport: Literal["auto", "shared-memory", "udp"] = "auto"
+    """What plant_node's own process talks over with node processes: ``shared-memory``
+    (Fast DDS's, beside UDP), ``udp`` (UDP alone), or ``auto``: shared memory in lockstep,
+    UDP in realtime (:attr:`plant_shared_memory`). In one process, and with a driver,
+    it says nothing."""
+
+    @property
+    def plant_shared_memory(self) -> bool:
+        """Whether plant_node's process keeps Fast DDS's shared memory
+        (:func:`flexarm_ros.ros.dds_profile.plant_shared_memory`): with ``auto``, in
+        lockstep. A reader's process stopped while it held its shared-memory port's
+        lock holds every writer to that port until it goes on. A realtime plant must
+        step on through that (a stopped PD: its watchdog zeroes the torque), so in
+        realtime it talks UDP alone. A lockstep plant waits for its readers in any
+        case, and there UDP only costs time: a 30 s ``pd_appf`` with six processes took
+        14.3 s on shared memory against 18.4 s on UDP, grouped no different
+        (``benchmarks/results.md``, "The plant's transport")."""
+        if self.plant_transport == "auto":
+            return not self.realtime
+        return self.plant_transport == "shared-memory"
 
     @property
     def cpu_latency_asked(self) -> int | None:
@@ -152,6 +175,9 @@ class RunResult:
     reader_scheduling: str = "normal"
     """The plant's readers' policy: SCHED_BATCH (lockstep with node processes), or
     normal."""
+    plant_transport: str = ""
+    """What plant_node's process talked over: "shared memory" (lockstep), "UDP"
+    (realtime), or "" (in one process, or a driver)."""
 
     def as_dict(self) -> dict[str, Any]:
         """Plain data for JSON."""
