@@ -73,6 +73,26 @@ def taking_turns(layouts: Sequence[tuple[str, list[str]]],
     return got
 
 
+def side_by_side(layouts: Sequence[tuple[str, list[str]]],
+                 settings: Sequence[tuple[str, list[str]]], repeats: int, duration: float
+                 ) -> list[str]:
+    """A markdown table of two settings of ``flexarm run pd_appf``, taking turns
+    (:func:`taking_turns`): per layout, each setting's median whole command, real-time
+    factor and stepping, and the second's over the first's."""
+    (first, _), (second, _) = settings
+    got = taking_turns(layouts, settings, repeats, duration)
+    rows = []
+    for name, _ in layouts:
+        (aw, as_), (bw, bs) = ((median(r["wall"] for r in got[(name, s)]),
+                                median(r["stepping"] for r in got[(name, s)]))
+                               for s, _ in settings)
+        rows.append(f"| {name} | {aw:.2f} | {duration / aw:.2f} | {as_:.2f} | {bw:.2f} | "
+                    f"{duration / bw:.2f} | {bs:.2f} | {bw / aw:.2f} | {bs / as_:.2f} |")
+    return [f"| layout | {first}: wall [s] | RTF | stepping [s] | {second}: wall [s] | RTF | "
+            f"stepping [s] | wall {second} / {first} | stepping {second} / {first} |",
+            "|---|---:|---:|---:|---:|---:|---:|---:|---:|", *rows]
+
+
 def whole_commands(repeats: int = 5, duration: float = 30.0) -> list[str]:
     """Median of ``repeats`` of each command, per layout (issue 18's table)."""
     cases = [(f"`flexarm run pd_appf --duration {duration:g}`", "pd_appf", duration),

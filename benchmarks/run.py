@@ -3,7 +3,7 @@
 Each figure is measured here, now; comparisons are ratios of runs made side by
 side in this one process. Pass section names to run only some of them:
 ``python benchmarks/run.py commands threads core calls graph floor realtime rtfloor scaling
-recorder profile sweep replay testcpu suite cpulatency trace batch``.
+recorder profile sweep replay testcpu suite cpulatency trace batch transport``.
 """
 
 from __future__ import annotations
@@ -34,6 +34,7 @@ import graph  # noqa: E402
 import kernel_calls  # noqa: E402
 import math_threads  # noqa: E402
 import numpy  # noqa: E402
+import plant_transport  # noqa: E402
 import reader_scheduling  # noqa: E402
 import recorder  # noqa: E402
 import replay  # noqa: E402
@@ -46,7 +47,7 @@ import sweep  # noqa: E402
 
 SECTIONS = ("commands", "threads", "core", "calls", "graph", "floor", "realtime", "rtfloor",
             "scaling", "recorder", "profile", "sweep", "replay", "testcpu", "suite",
-            "cpulatency", "trace", "batch")
+            "cpulatency", "trace", "batch", "transport")
 
 
 def cpu() -> str:
@@ -143,6 +144,7 @@ def main(argv: list[str]) -> int:
         "cpulatency": lambda: cpu_latency.cpu_latency(),
         "trace": lambda: sample_trace.sample_trace(),
         "batch": lambda: reader_scheduling.reader_scheduling(),
+        "transport": lambda: plant_transport.plant_transport(),
     }
     for name in chosen:
         t0 = time.perf_counter()

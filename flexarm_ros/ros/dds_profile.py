@@ -21,8 +21,8 @@
   commands, and every 500 messages for their acknowledgements,
   :mod:`flexarm_ros.ros.pacing`), and a stopped reader's port holds it only until the
   reader goes on; there UDP only costs time: a 30 s ``pd_appf`` with six processes took
-  14.3 s on shared memory against 18.4 s on UDP (median of 4 taking turns, 2026-12-25;
-  ``benchmarks/results.md``, "The plant's transport"). So the orchestrator starts a
+  13.98 s on shared memory against 18.23 s on UDP (median of 3 taking turns, 2026-12-25;
+  ``benchmarks/results.md``, "The plant's transport in lockstep"). So the orchestrator starts a
   lockstep run's plant with ``FLEXARM_PLANT_TRANSPORT=shared-memory``
   (:attr:`flexarm_ros.runs.request.RunRequest.plant_shared_memory`).
 - :data:`REPLAY` (``replay_writers.xml``): ``flexarm replay``'s process, whose writers

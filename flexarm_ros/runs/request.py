@@ -98,8 +98,9 @@ class RunRequest:
         step on through that (a stopped PD: its watchdog zeroes the torque), so in
         realtime it talks UDP alone. A lockstep plant waits for its readers in any
         case, and there UDP only costs time: a 30 s ``pd_appf`` with six processes took
-        14.3 s on shared memory against 18.4 s on UDP, grouped no different
-        (``benchmarks/results.md``, "The plant's transport")."""
+        13.98 s on shared memory against 18.23 s on UDP, grouped 11.43 s against 12.71 s
+        (medians of 3 taking turns; ``benchmarks/results.md``, "The plant's transport in
+        lockstep")."""
         if self.plant_transport == "auto":
             return not self.realtime
         return self.plant_transport == "shared-memory"
