@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import gone, log_tails, proc_table
+from conftest import assert_same_samples, gone, log_tails, proc_table
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosbags.highlevel import AnyReader
@@ -310,32 +310,36 @@ def _fast_dds_segments(pid: int) -> int:
         return len({line.split()[-1] for line in maps if "/dev/shm/fastrtps" in line})
 
 
-@pytest.mark.timeout(300)
-@pytest.mark.parametrize("asked, said", [([], "shared memory"),
-                                         (["--plant-transport", "udp"], "UDP")],
-                         ids=["lockstep-default", "udp"])
+@pytest.mark.timeout(400)
 def test_the_plants_process_maps_shared_memory_as_asked_and_talks_to_every_node(
-        tmp_path: Path, asked: list[str], said: str) -> None:
+        tmp_path: Path) -> None:
     """A stopped reader's shared-memory port can block a writer (a realtime plant was
     caught in that wait while the PD was stopped), so on UDP the plant's process keeps
     Fast DDS's shared memory out (flexarm_ros/ros/dds_profile.py); in lockstep, where the
     plant waits for its readers anyway, it keeps it by default. The other nodes keep it
-    either way, and every topic flows to and from the plant."""
-    proc = _start_run(tmp_path, "pd_appf", "--duration", "4", *asked)
-    _wait_for_progress(proc, tmp_path, 200_000, timeout=180)
-    segments = {name: _fast_dds_segments(pid) for name, pid in _children(proc.pid).items()}
-    out, err = proc.communicate(timeout=240)
-    result = json.loads(out)
-    assert result["status"] == 0, err[-2000:]
-    assert result["plant_transport"] == said
-    assert len(segments) == 6, segments
-    assert (segments["plant_node"] > 0) is (said == "shared memory"), segments
-    assert all(n > 0 for name, n in segments.items() if name != "plant_node"), segments
-    counts = _strict_count(Path(result["bag"]))
-    samples = round(4 * result["rate_hz"])
-    for topic in (c.HUB_STATE.name, c.PZT_SENSOR_TOPIC.name, c.TORQUE_COMMAND.name,
-                  c.ACTUATOR_COMMAND.name):
-        assert counts[topic] == samples, (topic, counts)
+    either way, every topic flows to and from the plant, and the two bags hold the same
+    samples value by value: the transport moves time, never a sample."""
+    bags = {}
+    for asked, said in (([], "shared memory"), (["--plant-transport", "udp"], "UDP")):
+        out_dir = tmp_path / said.replace(" ", "-")
+        proc = _start_run(out_dir, "pd_appf", "--duration", "4", *asked)
+        _wait_for_progress(proc, out_dir, 200_000, timeout=180)
+        segments = {name: _fast_dds_segments(pid)
+                    for name, pid in _children(proc.pid).items()}
+        out, err = proc.communicate(timeout=240)
+        result = json.loads(out)
+        assert result["status"] == 0, err[-2000:]
+        assert result["plant_transport"] == said
+        assert len(segments) == 6, segments
+        assert (segments["plant_node"] > 0) is (said == "shared memory"), (said, segments)
+        assert all(n > 0 for name, n in segments.items() if name != "plant_node"), segments
+        counts = _strict_count(Path(result["bag"]))
+        samples = round(4 * result["rate_hz"])
+        for topic in (c.HUB_STATE.name, c.PZT_SENSOR_TOPIC.name, c.TORQUE_COMMAND.name,
+                      c.ACTUATOR_COMMAND.name):
+            assert counts[topic] == samples, (said, topic, counts)
+        bags[said] = read_run(Path(result["bag"]))
+    assert_same_samples(bags["shared memory"], bags["UDP"])
 
 
 @pytest.mark.timeout(300)

@@ -1,43 +1,24 @@
 """What plant_node's process talks over (``RunRequest.plant_transport``,
 ``FLEXARM_PLANT_TRANSPORT``): shared memory in lockstep by default, UDP in realtime.
 
-The maps each process holds, and the plant going on after its readers stop, are in
-``tests/test_faults.py``; here the bags of both transports are compared value by value
-(the transport moves time, never a sample), and the rules and refusals."""
+The maps each process holds with either transport, the two bags compared value by value,
+and the plant going on after its readers stop, are in ``tests/test_faults.py``; here are
+the rules and the refusals."""
 
 from __future__ import annotations
 
-import json
 import os
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
-from conftest import REPO, assert_same_samples
+from conftest import REPO
 
-from flexarm_ros.bag.reader import read_run
 from flexarm_ros.model.schema import ConfigError
 from flexarm_ros.ros.dds_profile import PLANT_TRANSPORT, plant_shared_memory
 from flexarm_ros.runs.request import RunRequest
 from flexarm_ros.runs.scenarios import load_scenario
-
-
-@pytest.mark.timeout(300)
-def test_the_transport_moves_no_sample(tmp_path: Path) -> None:
-    """The same lockstep run (six processes) with the plant on shared memory and on UDP:
-    every value of every topic the same, and as many messages."""
-    bags = {}
-    for transport in ("shared-memory", "udp"):
-        res = subprocess.run([sys.executable, "-m", "flexarm_ros", "run", "pd_appf",
-                              "--duration", "3", "--json", "--plant-transport", transport,
-                              "--bag-dir", str(tmp_path / transport)], capture_output=True,
-                             text=True, cwd=REPO, timeout=240)
-        assert res.returncode == 0, res.stderr
-        out = json.loads(res.stdout)
-        assert out["plant_transport"] == {"udp": "UDP"}.get(transport, "shared memory")
-        bags[transport] = read_run(Path(out["bag"]))
-    assert_same_samples(bags["shared-memory"], bags["udp"])
 
 
 def _request(**kw: object) -> RunRequest:
