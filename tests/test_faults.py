@@ -347,8 +347,9 @@ def test_a_lockstep_plant_on_shared_memory_goes_on_after_its_readers_stop(
         tmp_path: Path) -> None:
     """Lockstep, the plant on shared memory (the default): the recorder and the PD,
     stopped 0.05 s at a time 40 times while the run goes, hold the plant at most until
-    they go on. The run ends as it would have, with every sample recorded once."""
-    duration = 6.0
+    they go on. The run ends as it would have, with every sample recorded once. (8 s of
+    it: long enough for 20 stops on the machine's quickest hour, 2.35x real time.)"""
+    duration = 8.0
     proc = _start_run(tmp_path, "pd_appf", "--duration", str(duration))
     _wait_for_progress(proc, tmp_path, 100_000, timeout=180)
     nodes = _children(proc.pid)

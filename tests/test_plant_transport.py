@@ -16,7 +16,7 @@ import pytest
 from conftest import REPO
 
 from flexarm_ros.model.schema import ConfigError
-from flexarm_ros.ros.dds_profile import PLANT_TRANSPORT, plant_shared_memory
+from flexarm_ros.ros.dds_profile import PLANT_TRANSPORT_VARIABLE, plant_shared_memory
 from flexarm_ros.runs.request import RunRequest
 from flexarm_ros.runs.scenarios import load_scenario
 
@@ -47,7 +47,7 @@ def test_the_summary_names_the_transport_only_where_the_plant_has_a_process() ->
 @pytest.mark.parametrize("value, expected", [(None, False), ("udp", False),
                                              ("shared-memory", True)])
 def test_the_plants_variable_says_its_transport(value: str | None, expected: bool) -> None:
-    env = {} if value is None else {PLANT_TRANSPORT: value}
+    env = {} if value is None else {PLANT_TRANSPORT_VARIABLE: value}
     assert plant_shared_memory(env) is expected
 
 
@@ -59,7 +59,7 @@ def test_another_transport_is_refused_in_one_line() -> None:
     assert str(err.value) == ("--plant-transport 'tcp'; allowed: auto, shared-memory or "
                               "udp")
     with pytest.raises(ConfigError) as err:
-        plant_shared_memory({PLANT_TRANSPORT: "shm"})
+        plant_shared_memory({PLANT_TRANSPORT_VARIABLE: "shm"})
     assert str(err.value) == ("FLEXARM_PLANT_TRANSPORT='shm'; allowed: udp or "
                               "shared-memory")
 
@@ -67,7 +67,7 @@ def test_another_transport_is_refused_in_one_line() -> None:
 def test_a_plant_node_with_another_transport_exits_2_in_one_line() -> None:
     res = subprocess.run([sys.executable, "-m", "plant_node.plant_node"],
                          capture_output=True, text=True, cwd=REPO, timeout=60,
-                         env={**os.environ, PLANT_TRANSPORT: "tcp"})
+                         env={**os.environ, PLANT_TRANSPORT_VARIABLE: "tcp"})
     assert res.returncode == 2, res.stderr
     assert res.stderr.strip().splitlines() == [
         "plant_node: error: FLEXARM_PLANT_TRANSPORT='tcp'; allowed: udp or shared-memory"]

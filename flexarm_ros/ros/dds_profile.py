@@ -5,7 +5,7 @@
   heartbeat every 50 ms (the defaults, 3 s each, cost a six-process run 1.5-3.5 s of
   discovery and the plant up to 3 s in its final wait for acknowledgements).
 - :data:`GRAPH_UDP` (``graph_dds_udp.xml``): the plant's process
-  (``use_profile(shared_memory=False)``), unless :data:`PLANT_TRANSPORT` says
+  (``use_profile(shared_memory=False)``), unless :data:`PLANT_TRANSPORT_VARIABLE` says
   ``shared-memory``, as the orchestrator's does in a lockstep run (below). With
   ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` rmw_fastrtps always adds Fast DDS's
   shared-memory transport, whatever a profile or ``FASTDDS_BUILTIN_TRANSPORTS`` says;
@@ -50,7 +50,7 @@ RANGE = "ROS_AUTOMATIC_DISCOVERY_RANGE"
 BUILTIN_TRANSPORTS = "FASTDDS_BUILTIN_TRANSPORTS"
 _USER_VARS = (VARIABLE, "FASTDDS_DEFAULT_PROFILES_FILE")
 _OURS = {str(GRAPH), str(GRAPH_UDP), str(REPLAY)}
-PLANT_TRANSPORT = "FLEXARM_PLANT_TRANSPORT"
+PLANT_TRANSPORT_VARIABLE = "FLEXARM_PLANT_TRANSPORT"
 """Environment variable: the plant process's transport, one of :data:`PLANT_TRANSPORTS`
 (unset: ``udp``)."""
 PLANT_TRANSPORTS = ("udp", "shared-memory")
@@ -58,16 +58,16 @@ PLANT_TRANSPORTS = ("udp", "shared-memory")
 
 def plant_shared_memory(env: Mapping[str, str] | None = None) -> bool:
     """Whether the plant's process keeps Fast DDS's shared memory, as
-    :data:`PLANT_TRANSPORT` in ``env`` (default: this process's environment) says.
+    :data:`PLANT_TRANSPORT_VARIABLE` in ``env`` (default: this process's environment) says.
 
     Raises
     ------
     ConfigError
         For a value not in :data:`PLANT_TRANSPORTS`.
     """
-    value = (os.environ if env is None else env).get(PLANT_TRANSPORT, "udp")
+    value = (os.environ if env is None else env).get(PLANT_TRANSPORT_VARIABLE, "udp")
     if value not in PLANT_TRANSPORTS:
-        raise ConfigError(f"{PLANT_TRANSPORT}={value!r}; allowed: "
+        raise ConfigError(f"{PLANT_TRANSPORT_VARIABLE}={value!r}; allowed: "
                           f"{' or '.join(PLANT_TRANSPORTS)}")
     return value == "shared-memory"
 

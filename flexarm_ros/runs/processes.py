@@ -24,7 +24,7 @@ import yaml
 from flexarm_ros.model.plant_io import PlantSummary
 from flexarm_ros.ros import contract as c
 from flexarm_ros.ros import interrupt
-from flexarm_ros.ros.dds_profile import PLANT_TRANSPORT, use_profile
+from flexarm_ros.ros.dds_profile import PLANT_TRANSPORT_VARIABLE, use_profile
 from flexarm_ros.ros.threads import SETTLE_S, senders_round_robin
 from flexarm_ros.runs.external import ExternalReport, ExternalWatch
 from flexarm_ros.runs.forked import Launcher, ZygoteError
@@ -228,8 +228,8 @@ def _run(p: Plan, request: RunRequest, domain_id: int, progress: Progress | None
 
     clients: dict[str, Any] = {}
     try:
-        plant_env = {PLANT_TRANSPORT: "shared-memory" if request.plant_shared_memory
-                     else "udp"}
+        plant_env = {PLANT_TRANSPORT_VARIABLE: "shared-memory"
+                     if request.plant_shared_memory else "udp"}
         for name, (_, command) in groups.items():
             try:
                 procs[name] = launcher.start(name, command,
