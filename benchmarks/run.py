@@ -32,10 +32,9 @@ import cpu_latency  # noqa: E402
 import floor  # noqa: E402
 import graph  # noqa: E402
 import kernel_calls  # noqa: E402
+import lockstep_choices  # noqa: E402
 import math_threads  # noqa: E402
 import numpy  # noqa: E402
-import plant_transport  # noqa: E402
-import reader_scheduling  # noqa: E402
 import recorder  # noqa: E402
 import replay  # noqa: E402
 import rt_floor  # noqa: E402
@@ -143,8 +142,8 @@ def main(argv: list[str]) -> int:
         "suite": lambda: commands.suite_jobs(),
         "cpulatency": lambda: cpu_latency.cpu_latency(),
         "trace": lambda: sample_trace.sample_trace(),
-        "batch": lambda: reader_scheduling.reader_scheduling(),
-        "transport": lambda: plant_transport.plant_transport(),
+        "batch": lambda: lockstep_choices.reader_scheduling(),
+        "transport": lambda: lockstep_choices.plant_transport(),
     }
     for name in chosen:
         t0 = time.perf_counter()

@@ -132,6 +132,22 @@ def test_cli_mistakes_are_one_line_and_exit_2(capsys: pytest.CaptureFixture[str]
     assert not list((tmp_path / "bags").glob("*/*.mcap"))            # nothing recorded
 
 
+@pytest.mark.parametrize("option, value, choices", [
+    ("--reader-scheduling", "fast", "'batch', 'normal'"),
+    ("--plant-transport", "tcp", "'auto', 'shared-memory', 'udp'")])
+def test_an_unknown_choice_on_the_command_line_is_one_line_and_exit_2(
+        tmp_path: Path, option: str, value: str, choices: str) -> None:
+    """argparse's own refusal, in a process of its own: one line, exit 2, no bag folder."""
+    res = subprocess.run([sys.executable, "-m", "flexarm_ros", "run", "pd", option, value,
+                          "--bag-dir", str(tmp_path / "bags")],
+                         capture_output=True, text=True, cwd=REPO, timeout=60)
+    assert res.returncode == 2, res.stderr
+    assert res.stderr.strip().splitlines() == [
+        f"flexarm run: error: argument {option}: invalid choice: '{value}' (choose from "
+        f"{choices})"], res.stderr
+    assert not (tmp_path / "bags").exists()
+
+
 def test_the_cases_cover_each_kind() -> None:
     kinds = {c[0].split("-")[0] for c in CLI_CASES}
     assert {"bag", "report", "sweep", "png", "identify", "duplicate", "duration",

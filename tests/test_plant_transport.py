@@ -71,15 +71,3 @@ def test_a_plant_node_with_another_transport_exits_2_in_one_line() -> None:
     assert res.returncode == 2, res.stderr
     assert res.stderr.strip().splitlines() == [
         "plant_node: error: FLEXARM_PLANT_TRANSPORT='tcp'; allowed: udp or shared-memory"]
-
-
-def test_an_unknown_transport_on_the_command_line_is_one_line_and_exit_2(
-        tmp_path: Path) -> None:
-    res = subprocess.run([sys.executable, "-m", "flexarm_ros", "run", "pd",
-                          "--plant-transport", "tcp", "--bag-dir", str(tmp_path / "bags")],
-                         capture_output=True, text=True, cwd=REPO, timeout=60)
-    assert res.returncode == 2, res.stderr
-    assert res.stderr.strip().splitlines() == [
-        "flexarm run: error: argument --plant-transport: invalid choice: 'tcp' (choose "
-        "from 'auto', 'shared-memory', 'udp')"]
-    assert not (tmp_path / "bags").exists()

@@ -162,17 +162,6 @@ def test_a_request_with_another_policy_is_refused_in_one_line() -> None:
     assert str(err.value) == "--reader-scheduling 'fast'; allowed: batch or normal"
 
 
-def test_an_unknown_policy_on_the_command_line_is_one_line_and_exit_2(tmp_path: Path) -> None:
-    res = subprocess.run([sys.executable, "-m", "flexarm_ros", "run", "pd",
-                          "--reader-scheduling", "fast", "--bag-dir", str(tmp_path / "bags")],
-                         capture_output=True, text=True, cwd=REPO, timeout=60)
-    assert res.returncode == 2, res.stderr
-    assert res.stderr.strip().splitlines() == [
-        "flexarm run: error: argument --reader-scheduling: invalid choice: 'fast' (choose "
-        "from 'batch', 'normal')"], res.stderr
-    assert not (tmp_path / "bags").exists()
-
-
 _INHERITED = """
 import os
 os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))   # as chrt -f 1 would

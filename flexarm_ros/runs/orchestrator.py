@@ -109,12 +109,8 @@ def check(request: RunRequest) -> tuple[Config, float, dict[str, Any]]:
     asked = request.cpu_latency_us
     if asked not in (None, "auto") and not (isinstance(asked, int) and 0 <= asked <= MAX_US):
         raise ConfigError(f"--cpu-latency {asked!r}; allowed: 0 to {MAX_US} us, off or auto")
-    if request.reader_scheduling not in READER_SCHEDULING:
-        raise ConfigError(f"--reader-scheduling {request.reader_scheduling!r}; allowed: "
-                          f"{' or '.join(READER_SCHEDULING)}")
-    if request.plant_transport not in PLANT_TRANSPORT:
-        raise ConfigError(f"--plant-transport {request.plant_transport!r}; allowed: "
-                          f"{', '.join(PLANT_TRANSPORT[:-1])} or {PLANT_TRANSPORT[-1]}")
+    _one_of("--reader-scheduling", request.reader_scheduling, READER_SCHEDULING)
+    _one_of("--plant-transport", request.plant_transport, PLANT_TRANSPORT)
     if rate is not None:
         extra = {**extra, "plant": {**extra.get("plant", {}), "rate_hz": float(rate)}}
     cfg = sc.config(request.base_config, extra)
@@ -123,6 +119,13 @@ def check(request: RunRequest) -> tuple[Config, float, dict[str, Any]]:
     if not duration > 0:
         raise ConfigError(f"--duration {duration}; allowed: > 0 s")
     return cfg, duration, extra
+
+
+def _one_of(option: str, value: str, allowed: tuple[str, ...]) -> None:
+    """Refuse ``value`` of ``option`` unless it is one of ``allowed``, in one line."""
+    if value not in allowed:
+        raise ConfigError(f"{option} {value!r}; allowed: {', '.join(allowed[:-1])} or "
+                          f"{allowed[-1]}")
 
 
 def plan(request: RunRequest) -> Plan:
